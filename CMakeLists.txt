@@ -1,0 +1,91 @@
+cmake_minimum_required(VERSION 3.20)
+project(vkdba LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+set(CMAKE_CXX_FLAGS_RELEASE "-O2")
+
+find_package(Vulkan REQUIRED)
+find_package(Threads REQUIRED)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs video videoio)
+find_package(nlohmann_json REQUIRED)
+find_package(GTest REQUIRED)
+find_program(GLSLANG glslangValidator REQUIRED)
+find_program(SPIRV_VAL spirv-val REQUIRED)
+
+# Warnings apply to our code only (third-party headers are SYSTEM includes).
+set(VKDBA_WARNINGS -Wall -Wextra -Wpedantic -Wno-missing-field-initializers)
+
+include(cmake/shaders.cmake)
+vkdba_add_shaders(${CMAKE_SOURCE_DIR}/shaders vkdba_shaders)
+
+# One static library per source folder; each folder's .cpp files are globbed so a new op or
+# module is a new file, not a CMake edit.
+function(vkdba_folder_library name)
+  cmake_parse_arguments(A "" "" "DIRS;DEPS;INCLUDES" ${ARGN})
+  set(srcs)
+  foreach(d ${A_DIRS})
+    file(GLOB_RECURSE s CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/${d}/*.cpp)
+    list(APPEND srcs ${s})
+  endforeach()
+  if(NOT srcs)
+    add_library(${name} INTERFACE)
+    target_link_libraries(${name} INTERFACE ${A_DEPS})
+    target_include_directories(${name} SYSTEM INTERFACE ${A_INCLUDES})
+    return()
+  endif()
+  add_library(${name} STATIC ${srcs})
+  target_include_directories(${name} PUBLIC ${CMAKE_SOURCE_DIR})
+  target_compile_options(${name} PRIVATE ${VKDBA_WARNINGS})
+  target_link_libraries(${name} PUBLIC ${A_DEPS})
+  target_include_directories(${name} SYSTEM PUBLIC ${A_INCLUDES})
+endfunction()
+
+vkdba_folder_library(vkdba_common DIRS host/common DEPS nlohmann_json::nlohmann_json Threads::Threads)
+vkdba_folder_library(vkdba_runtime DIRS host/runtime DEPS vkdba_common vkdba_shaders Vulkan::Vulkan)
+vkdba_folder_library(vkdba_kernels DIRS kernels DEPS vkdba_runtime Eigen3::Eigen)
+vkdba_folder_library(vkdba_data DIRS host/data DEPS vkdba_common Eigen3::Eigen ${OpenCV_LIBS}
+                     INCLUDES ${OpenCV_INCLUDE_DIRS})
+vkdba_folder_library(vkdba_eval DIRS host/eval DEPS vkdba_common vkdba_data Eigen3::Eigen ${OpenCV_LIBS})
+vkdba_folder_library(vkdba_model DIRS host/graph host/model host/train DEPS vkdba_kernels vkdba_data vkdba_eval)
+
+add_library(vkdba_all INTERFACE)
+target_link_libraries(vkdba_all INTERFACE vkdba_model vkdba_kernels vkdba_runtime vkdba_data vkdba_eval vkdba_common)
+
+# tools/<name>.cpp -> executable <name>
+file(GLOB TOOL_SRCS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tools/*.cpp)
+foreach(src ${TOOL_SRCS})
+  get_filename_component(n ${src} NAME_WE)
+  add_executable(${n} ${src})
+  target_compile_options(${n} PRIVATE ${VKDBA_WARNINGS})
+  target_link_libraries(${n} PRIVATE vkdba_all)
+endforeach()
+
+# tests/test_<name>.cpp -> one GoogleTest executable each, registered with ctest. GPU tests run
+# twice: the second time with a 128-bit native vector width (subgroup size 4 on lavapipe) so no
+# shader can assume one subgroup size. A file that says "// vkdba-test: cpu-only" runs once.
+enable_testing()
+file(GLOB TEST_SUPPORT CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/support/*.cpp)
+add_library(vkdba_testing STATIC ${TEST_SUPPORT})
+target_link_libraries(vkdba_testing PUBLIC vkdba_all GTest::gtest)
+target_compile_options(vkdba_testing PRIVATE ${VKDBA_WARNINGS})
+file(GLOB TEST_SRCS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/test_*.cpp)
+foreach(src ${TEST_SRCS})
+  get_filename_component(n ${src} NAME_WE)
+  add_executable(${n} ${src})
+  target_compile_options(${n} PRIVATE ${VKDBA_WARNINGS})
+  target_link_libraries(${n} PRIVATE vkdba_testing GTest::gtest_main)
+  add_test(NAME ${n} COMMAND ${n})
+  set_tests_properties(${n} PROPERTIES ENVIRONMENT "VKDBA_TEST_DATA=${CMAKE_SOURCE_DIR}/tests/data")
+  file(STRINGS ${src} cpuonly REGEX "^// vkdba-test: cpu-only")
+  if(NOT cpuonly)
+    add_test(NAME ${n}_sg4 COMMAND ${n})
+    set_tests_properties(${n}_sg4 PROPERTIES
+      ENVIRONMENT "VKDBA_TEST_DATA=${CMAKE_SOURCE_DIR}/tests/data;LP_NATIVE_VECTOR_WIDTH=128")
+  endif()
+endforeach()

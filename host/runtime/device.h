@@ -1,0 +1,97 @@
+#pragma once
+// The Vulkan device: instance, physical-device choice, one compute queue, memory types, the
+// pipeline cache and the profiler. One Device per process is the normal use.
+#include <vulkan/vulkan.h>
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+namespace vkdba {
+
+class PipelineCache;
+class Profiler;
+
+struct DeviceOptions {
+  // Device by index or name substring; empty = $VKDBA_DEVICE, else discrete > integrated > CPU.
+  std::string select;
+  // Khronos validation layer (if installed); also on when $VKDBA_VALIDATION=1.
+  bool validation = false;
+  // Timestamp every dispatch; also on when $VKDBA_PROFILE=1.
+  bool profiling = false;
+  bool log = true;  // print the chosen device, driver and subgroup size to stderr
+};
+
+struct DeviceInfo {
+  std::string name, driver, type;
+  uint32_t vendor_id = 0, subgroup_size = 0, api_version = 0;
+  bool is_cpu = false;
+  uint64_t max_storage_range = 0, max_texel_elements = 0, max_alloc = 0;
+  uint64_t min_storage_align = 0, min_texel_align = 0;
+  uint32_t max_shared_bytes = 0, max_workgroup_invocations = 0, max_push_bytes = 0;
+  uint32_t max_groups[3] = {0, 0, 0};
+  float timestamp_period_ns = 0;
+  bool timestamps = false;
+  std::string summary() const;
+};
+
+class Device {
+ public:
+  explicit Device(const DeviceOptions& opts = {});
+  ~Device();
+  Device(const Device&) = delete;
+  Device& operator=(const Device&) = delete;
+
+  const DeviceInfo& info() const { return info_; }
+  VkDevice handle() const { return dev_; }
+  VkPhysicalDevice physical() const { return phys_; }
+  VkQueue queue() const { return queue_; }
+  uint32_t queue_family() const { return family_; }
+  VkCommandPool command_pool() const { return pool_; }
+  PipelineCache& pipelines() { return *pipelines_; }
+  Profiler& profiler() { return *profiler_; }
+  bool profiling() const { return profiling_; }
+  void set_profiling(bool on) { profiling_ = on && info_.timestamps; }
+  bool validation_enabled() const { return validation_; }
+
+  // Memory placement: host-visible device memory when the driver has plenty of it (lavapipe,
+  // resizable BAR), else device-local memory reached through staging copies.
+  bool tensors_host_visible() const { return host_visible_; }
+  uint32_t memory_type(uint32_t type_bits, VkMemoryPropertyFlags want) const;
+  uint64_t bytes_allocated() const { return allocated_; }
+  uint64_t peak_bytes_allocated() const { return peak_; }
+  void note_alloc(int64_t delta);
+
+  // Submits one command buffer recorded by fn and waits (uploads, downloads, one-off work).
+  void run_now(const std::function<void(VkCommandBuffer)>& fn);
+  void wait_idle();
+
+  // Validation-layer messages since the last take (errors and warnings).
+  size_t validation_message_count() const;
+  std::vector<std::string> take_validation_messages();
+  void add_validation_message(std::string m);
+
+  PFN_vkCmdPushDescriptorSetKHR push_descriptor = nullptr;
+
+ private:
+  DeviceInfo info_;
+  VkInstance instance_ = VK_NULL_HANDLE;
+  VkDebugUtilsMessengerEXT messenger_ = VK_NULL_HANDLE;
+  VkPhysicalDevice phys_ = VK_NULL_HANDLE;
+  VkDevice dev_ = VK_NULL_HANDLE;
+  VkQueue queue_ = VK_NULL_HANDLE;
+  uint32_t family_ = 0;
+  VkCommandPool pool_ = VK_NULL_HANDLE;
+  VkPhysicalDeviceMemoryProperties mem_{};
+  bool host_visible_ = true, validation_ = false, profiling_ = false;
+  uint64_t allocated_ = 0, peak_ = 0;
+  std::unique_ptr<PipelineCache> pipelines_;
+  std::unique_ptr<Profiler> profiler_;
+  mutable std::mutex msg_mutex_;
+  std::vector<std::string> messages_;
+};
+
+}  // namespace vkdba

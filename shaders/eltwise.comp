@@ -1,0 +1,18 @@
+#version 450
+#extension GL_GOOGLE_include_directive : require
+// Elementwise family; OP selects the variant at pipeline creation:
+//   0: z = a*x + b*y      1: z = x*y      2: z = a*x + b (y unread)
+#include "common.glsl"
+layout(local_size_x = 256) in;
+layout(constant_id = 0) const uint OP = 0;
+layout(std430, binding = 0) readonly buffer X { float x[]; };
+layout(std430, binding = 1) readonly buffer Y { float y[]; };
+layout(std430, binding = 2) writeonly buffer Z { float z[]; };
+layout(push_constant) uniform P { uint n; float a; float b; } p;
+void main() {
+  uint i = linear_id();
+  if (i >= p.n) return;
+  if (OP == 0) z[i] = p.a * x[i] + p.b * y[i];
+  else if (OP == 1) z[i] = x[i] * y[i];
+  else z[i] = p.a * x[i] + p.b;
+}

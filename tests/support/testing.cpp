@@ -1,0 +1,89 @@
+#include "tests/support/testing.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <memory>
+#include <random>
+
+namespace vkdba::testing {
+
+Device& device() {
+  static std::unique_ptr<Device> dev = [] {
+    DeviceOptions o;
+    const char* v = std::getenv("VKDBA_VALIDATION");
+    o.validation = !(v && std::string(v) == "0");  // tests validate unless told not to
+    return std::make_unique<Device>(o);
+  }();
+  return *dev;
+}
+
+void VkTest::SetUp() { dev.take_validation_messages(); }
+
+void VkTest::TearDown() {
+  auto msgs = dev.take_validation_messages();
+  for (auto& m : msgs) ADD_FAILURE() << "validation layer: " << m;
+}
+
+std::vector<float> random_floats(size_t n, uint64_t seed, float lo, float hi) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<float> d(lo, hi);
+  std::vector<float> v(n);
+  for (auto& x : v) x = d(rng);
+  return v;
+}
+
+std::vector<double> to_double(std::span<const float> v) { return {v.begin(), v.end()}; }
+std::vector<float> to_float(std::span<const double> v) {
+  std::vector<float> o(v.size());
+  for (size_t i = 0; i < v.size(); ++i) o[i] = static_cast<float>(v[i]);
+  return o;
+}
+
+double scaled_error(std::span<const float> got, std::span<const double> want, double floor) {
+  if (got.size() != want.size()) return INFINITY;
+  double mag = floor, err = 0;
+  for (size_t i = 0; i < want.size(); ++i) {
+    mag = std::max(mag, std::abs(want[i]));
+    double e = std::abs(static_cast<double>(got[i]) - want[i]);
+    if (!(e <= err)) err = std::isnan(e) ? INFINITY : e;
+  }
+  return err / mag;
+}
+
+std::vector<double> numeric_gradient(const std::function<double(const std::vector<double>&)>& f,
+                                     std::vector<double> x, double h) {
+  std::vector<double> g(x.size());
+  for (size_t i = 0; i < x.size(); ++i) {
+    double x0 = x[i];
+    x[i] = x0 + h;
+    double fp = f(x);
+    x[i] = x0 - h;
+    double fm = f(x);
+    x[i] = x0;
+    g[i] = (fp - fm) / (2 * h);
+  }
+  return g;
+}
+
+void expect_gradient(const std::function<double(const std::vector<double>&)>& f, const std::vector<double>& x,
+                     const std::vector<double>& grad, double tol, double h, const std::string& what) {
+  auto num = numeric_gradient(f, x, h);
+  ASSERT_EQ(num.size(), grad.size()) << what;
+  double mag = 1e-8, err = 0;
+  size_t worst = 0;
+  for (size_t i = 0; i < num.size(); ++i) {
+    mag = std::max(mag, std::abs(num[i]));
+    double e = std::abs(num[i] - grad[i]);
+    if (e > err || std::isnan(e)) { err = std::isnan(e) ? INFINITY : e; worst = i; }
+  }
+  EXPECT_LE(err / mag, tol) << what << ": worst index " << worst << " analytic " << grad[worst] << " numeric "
+                            << num[worst];
+}
+
+std::string test_data(const std::string& name) {
+  const char* d = std::getenv("VKDBA_TEST_DATA");
+  return std::string(d ? d : "tests/data") + "/" + name;
+}
+
+}  // namespace vkdba::testing

@@ -1,0 +1,182 @@
+// The runtime itself: hazard tracking, refused dispatches, limits, submit splitting, the
+// profiler's output, the arena, device selection and safetensors.
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "host/common/safetensors.h"
+#include "kernels/basic.h"
+#include "tests/support/testing.h"
+
+using namespace vkdba;
+using namespace vkdba::testing;
+
+class Runtime : public VkTest {};
+
+TEST_F(Runtime, BarriersOnlyWhereHazards) {
+  Tensor a = make_tensor(dev, {100}, "a"), b = make_tensor(dev, {100}, "b"), c = make_tensor(dev, {100}, "c");
+  bool prof = dev.profiling();
+  dev.set_profiling(false);
+  Recorder rec(dev);
+  ops::fill(rec, a, 1);  // independent writes: no barrier between them
+  ops::fill(rec, b, 2);
+  ops::fill(rec, c, 3);
+  EXPECT_EQ(rec.barriers(), 0u);
+  ops::axpby(rec, 1, a, 1, b, c);  // reads a, b (RAW) and rewrites c (WAW): one barrier
+  EXPECT_EQ(rec.barriers(), 1u);
+  ops::fill(rec, a, 5);  // WAR on a: one more
+  EXPECT_EQ(rec.barriers(), 2u);
+  // Disjoint sub-views of one buffer are independent.
+  Tensor big = make_tensor(dev, {256}, "big");
+  ops::fill(rec, big.view(0, {64}), 1);
+  ops::fill(rec, big.view(128, {64}), 2);
+  EXPECT_EQ(rec.barriers(), 2u);
+  rec.run();
+  dev.set_profiling(prof);
+  for (float v : c.download()) EXPECT_EQ(v, 3.0f);
+  for (float v : a.download()) EXPECT_EQ(v, 5.0f);
+}
+
+TEST_F(Runtime, MissingBindingIsRefused) {
+  Tensor x = make_tensor(dev, {10}, "x"), y = make_tensor(dev, {10}, "y");
+  Recorder rec(dev);
+  struct { uint32_t n; float a, b; } p{10, 1, 1};
+  try {
+    rec.dispatch("eltwise", {in(x), out(y)}, p, {1, 1, 1}, {0});  // the shader has 3 bindings
+    FAIL() << "a dispatch with a missing binding was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("declares 3"), std::string::npos) << e.what();
+  }
+  // A storage tensor passed where the shader reads a texel buffer is refused as well.
+  EXPECT_THROW(rec.dispatch("copy", {in(x), out(y)}, uint32_t{10}, {1, 1, 1}), Error);
+  EXPECT_THROW(rec.dispatch("no_such_shader", {}, Push{}, {1, 1, 1}), Error);
+}
+
+TEST_F(Runtime, OversizedBindingNamesTheTensor) {
+  // A view larger than the binding limit cannot be made on lavapipe without allocating 128 MiB,
+  // so fake the limit with a real allocation just over a smaller limit check: the recorder
+  // compares the tensor's bytes against maxStorageBufferRange.
+  const uint64_t limit = dev.info().max_storage_range;
+  if (limit > (512ull << 20)) GTEST_SKIP() << "device allows " << limit << " bytes per binding";
+  Tensor big = make_tensor(dev, {static_cast<int64_t>(limit / 4 + 16)}, "huge_activation");
+  Recorder rec(dev);
+  try {
+    ops::fill(rec, big, 0);
+    FAIL() << "an over-limit binding was accepted";
+  } catch (const Error& e) {
+    std::string m = e.what();
+    EXPECT_NE(m.find("huge_activation"), std::string::npos) << m;
+    EXPECT_NE(m.find(std::to_string(limit)), std::string::npos) << m;
+  }
+}
+
+TEST_F(Runtime, SplitSubmitsKeepOrder) {
+  RecorderOptions o;
+  o.max_dispatches_per_submit = 7;
+  Tensor x = make_tensor(dev, {333}, "x"), one = make_tensor(dev, {333}, "one");
+  Recorder rec(dev, o);
+  ops::fill(rec, one, 1);
+  for (int i = 0; i < 50; ++i) ops::axpby(rec, 1, one, 1, x, x);
+  rec.run();
+  EXPECT_GE(rec.submits(), 7u);
+  for (float v : x.download()) ASSERT_EQ(v, 50.0f);
+}
+
+TEST_F(Runtime, ProfilerTraceHasOneEventPerDispatch) {
+  if (!dev.info().timestamps) GTEST_SKIP() << "no timestamps on this queue";
+  bool prof = dev.profiling();
+  dev.set_profiling(true);
+  dev.profiler().clear();
+  Tensor a = make_tensor(dev, {5000}, "a"), s = make_tensor(dev, {1}, "s");
+  Recorder rec(dev);
+  ops::fill(rec, a, 1);
+  ops::reduce(rec, a, s, ops::ReduceOp::Sum);  // two dispatches
+  rec.run();
+  dev.set_profiling(prof);
+  auto j = nlohmann::json::parse(dev.profiler().chrome_trace_json());
+  ASSERT_EQ(j["traceEvents"].size(), rec.dispatches());
+  EXPECT_EQ(rec.dispatches(), 3u);
+  for (auto& e : j["traceEvents"]) {
+    EXPECT_EQ(e["ph"], "X");
+    EXPECT_GE(e["dur"].get<double>(), 0.0);
+  }
+  std::string table = dev.profiler().table();
+  EXPECT_NE(table.find("reduce"), std::string::npos) << table;
+  EXPECT_EQ(s.download()[0], 5000.0f);
+  dev.profiler().clear();
+}
+
+TEST_F(Runtime, ArenaReusesMemory) {
+  Arena arena(dev, 1 << 16);
+  Tensor a = arena.alloc({1000}, "a"), b = arena.alloc({1000}, "b");
+  EXPECT_EQ(a.buf, b.buf);
+  EXPECT_GE(b.offset, a.offset + a.bytes());
+  EXPECT_EQ(b.offset % 256, 0u);
+  Tensor big = arena.alloc({100000}, "big");  // does not fit: a new block
+  EXPECT_NE(big.buf, a.buf);
+  uint64_t peak = arena.peak();
+  arena.reset();
+  Tensor c = arena.alloc({1000}, "c");
+  EXPECT_EQ(c.buf, a.buf);
+  EXPECT_EQ(c.offset, a.offset);
+  EXPECT_GE(peak, 3 * 4000u);
+}
+
+TEST_F(Runtime, ViewsAndUploadErrors) {
+  Tensor t = make_tensor(dev, {4, 5}, "t");
+  EXPECT_THROW(t.view(18, {3}), Error);
+  EXPECT_THROW(t.reshape({3, 7}), Error);
+  std::vector<float> wrong(7);
+  EXPECT_THROW(t.upload(wrong), Error);
+  std::vector<float> v(20);
+  for (int i = 0; i < 20; ++i) v[i] = static_cast<float>(i);
+  t.upload(v);
+  auto row = t.view(8, {4}).download();  // byte offset 32
+  EXPECT_EQ(row[0], 8.0f);
+}
+
+TEST(DeviceSelection, UnknownNameIsAClearError) {
+  DeviceOptions o;
+  o.select = "no-such-gpu-xyz";
+  o.log = false;
+  try {
+    Device d(o);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no-such-gpu-xyz"), std::string::npos);
+  }
+  o.select = "99";
+  EXPECT_THROW(Device d(o), Error);
+}
+
+TEST(Safetensors, RoundTripAndErrors) {
+  auto dir = std::filesystem::temp_directory_path() / "vkdba_st_test";
+  std::filesystem::create_directories(dir);
+  std::string path = (dir / "a.safetensors").string();
+  TensorFile f;
+  f.tensors["x"] = {{2, 3}, {1, 2, 3, 4, 5, 6}};
+  f.tensors["y.bias"] = {{1}, {-0.5f}};
+  f.metadata["iterations"] = "6";
+  write_safetensors(path, f);
+  TensorFile g = read_safetensors(path);
+  EXPECT_EQ(g.get("x", {2, 3}).data, f.tensors["x"].data);
+  EXPECT_EQ(g.metadata["iterations"], "6");
+  EXPECT_THROW(g.get("x", {3, 2}), Error);
+  EXPECT_THROW(g.get("nope"), Error);
+  {  // truncated file
+    std::ifstream in(path, std::ios::binary);
+    std::string all((std::istreambuf_iterator<char>(in)), {});
+    std::ofstream out(path, std::ios::binary | std::ios::trunc);
+    out.write(all.data(), static_cast<std::streamsize>(all.size() - 5));
+  }
+  try {
+    read_safetensors(path);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(path), std::string::npos);
+  }
+  EXPECT_THROW(read_safetensors((dir / "missing.safetensors").string()), Error);
+  std::filesystem::remove_all(dir);
+}
