@@ -27,26 +27,11 @@ void write_depth_png16(const std::string& path, const cv::Mat& depth) {
   VKDBA_CHECK(!depth.empty() && depth.channels() == 1, "depth PNG ", path,
               ": expected a non-empty single-channel depth map");
   cv::Mat d;
-  depth.convertTo(d, CV_64F);
-  cv::Mat out(d.size(), CV_16U);
-  for (int y = 0; y < d.rows; ++y)
-    for (int x = 0; x < d.cols; ++x) {
-      double z = d.at<double>(y, x);
-      double v = (z > 0 && std::isfinite(z)) ? std::round(z * kDepthPngScale) : 0.0;
-      out.at<uint16_t>(y, x) = static_cast<uint16_t>(std::min(v, 65535.0));
-    }
-  write_png(path, out);
+  depth.convertTo(d, CV_32F);
+  data::save_depth_png(path, d);
 }
 
-cv::Mat read_depth_png16(const std::string& path) {
-  cv::Mat raw = cv::imread(path, cv::IMREAD_UNCHANGED);
-  VKDBA_CHECK(!raw.empty(), "cannot read depth PNG ", path);
-  VKDBA_CHECK(raw.type() == CV_16UC1, "depth PNG ", path, " is not 16-bit single-channel (type ",
-              raw.type(), ")");
-  cv::Mat d;
-  raw.convertTo(d, CV_32F, 1.0 / kDepthPngScale);
-  return d;
-}
+cv::Mat read_depth_png16(const std::string& path) { return data::load_depth_png(path); }
 
 void write_npy(const std::string& path, const cv::Mat& image) {
   VKDBA_CHECK(!image.empty() && image.channels() == 1, "npy ", path,

@@ -1,16 +1,19 @@
 #pragma once
 // Writers (and readers, for checking) of depth maps:
 //  - 16-bit PNG as the KITTI depth benchmark stores it: value = round(depth * 256), 0 = no
-//    depth; depths above 65535/256 = 255.996 m saturate.
+//    depth; a depth above 65535/256 = 255.996 m cannot be stored and is written as 0 (the
+//    project's one convention, vkdba::data::save_depth_png).
 //  - .npy (NumPy format 1.0, little-endian float32, C order, shape (h, w)): exact floats.
 //  - colourised disparity PNG (magma-like map, see colormap.h).
 #include <opencv2/core.hpp>
 
 #include <string>
 
+#include "host/data/image_io.h"
+
 namespace vkdba::eval {
 
-constexpr double kDepthPngScale = 256.0;
+using data::kDepthPngScale;
 
 // depth: single-channel float; values <= 0 or non-finite are written as 0 (no depth).
 void write_depth_png16(const std::string& path, const cv::Mat& depth);
