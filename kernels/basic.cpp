@@ -16,9 +16,19 @@ void fill(Recorder& rec, const Tensor& dst, float value) {
 
 void copy(Recorder& rec, const Tensor& src, const Tensor& dst) {
   same_size("copy", src, dst);
-  uint32_t n = static_cast<uint32_t>(src.numel());
-  rec.dispatch("copy", {texel(src), out(dst)}, n, groups_1d(rec.device(), n, 256), {},
-               {0, 8.0 * n, shape_text(src.shape)});
+  const int64_t n = src.numel(), n4 = n / 4, body = 4 * n4;
+  const uint64_t talign = std::max<uint64_t>(rec.device().info().min_texel_align, 16);
+  int64_t done = 0;
+  if (n4 > 0 && src.offset % talign == 0 && dst.offset % 16 == 0) {
+    rec.dispatch("copy_vec4", {texel4(src.view(0, {body})), out(dst.view(0, {body}))}, static_cast<uint32_t>(n4),
+                 groups_1d(rec.device(), n4, 256), {}, {0, 8.0 * body, shape_text(src.shape)});
+    done = body;
+  }
+  if (done < n) {
+    Tensor s = src.view(done, {n - done}), d = dst.view(done, {n - done});
+    rec.dispatch("copy", {texel(s), out(d)}, static_cast<uint32_t>(n - done), groups_1d(rec.device(), n - done, 256),
+                 {}, {0, 8.0 * (n - done), shape_text(src.shape)});
+  }
 }
 
 static void eltwise(Recorder& rec, uint32_t op, const Tensor& x, const Tensor& y, const Tensor& z, float a, float b) {
@@ -61,10 +71,10 @@ void reduce(Recorder& rec, const Tensor& x, const Tensor& result, ReduceOp op, T
   struct { uint32_t n, per_group; float scale; } p1{static_cast<uint32_t>(n), static_cast<uint32_t>(kPerGroup), 1.0f};
   // Pass 1 scales nothing; pass 2 applies 1/n once, to the total.
   Tensor partial = scratch.view(0, {groups});
-  rec.dispatch("reduce", {in(x), out(partial)}, p1, {static_cast<uint32_t>(groups), 1, 1}, {kind},
+  rec.dispatch("reduce", {texel(x), out(partial)}, p1, {static_cast<uint32_t>(groups), 1, 1}, {kind},
                {static_cast<double>(n), 4.0 * n, shape_text(x.shape)});
   struct { uint32_t n, per_group; float scale; } p2{static_cast<uint32_t>(groups), static_cast<uint32_t>(groups), scale};
-  rec.dispatch("reduce", {in(partial), out(result.view(0, {1}))}, p2, {1, 1, 1}, {kind},
+  rec.dispatch("reduce", {texel(partial), out(result.view(0, {1}))}, p2, {1, 1, 1}, {kind},
                {static_cast<double>(groups), 4.0 * groups, "partials"});
 }
 

@@ -8,7 +8,7 @@
 #include "common.glsl"
 layout(local_size_x = 256) in;
 layout(constant_id = 0) const uint OP = 0;  // 0 sum, 1 max
-layout(std430, binding = 0) readonly buffer X { float x[]; };
+layout(binding = 0) uniform samplerBuffer x;  // texel reads: faster than storage loads on lavapipe
 layout(std430, binding = 1) writeonly buffer Y { float y[]; };
 layout(push_constant) uniform P { uint n; uint per_group; float scale; } p;
 shared float partial[256];
@@ -20,7 +20,7 @@ void main() {
   uint start = gl_WorkGroupID.x * p.per_group;
   uint end = min(start + p.per_group, p.n);
   float acc = identity;
-  for (uint i = start + gl_LocalInvocationID.x; i < end; i += gl_WorkGroupSize.x) acc = combine(acc, x[i]);
+  for (uint i = start + gl_LocalInvocationID.x; i < end; i += gl_WorkGroupSize.x) acc = combine(acc, texelFetch(x, int(i)).x);
   acc = OP == 0 ? subgroupAdd(acc) : subgroupMax(acc);
   if (subgroupElect()) partial[gl_SubgroupID] = acc;
   barrier();
