@@ -1,0 +1,27 @@
+#pragma once
+// 2-D convolution (NCHW, fp32) with zero or reflection padding, strides 1 and 2, any odd or even
+// image size, kernels up to 7x7. Forward and backward are implicit GEMMs with register tiles;
+// the backward accumulates into the gradient tensors.
+#include "host/runtime/runtime.h"
+
+namespace vkdba::ops {
+
+struct Conv2dParams {
+  int stride = 1;
+  int pad = -1;          // -1: kernel/2 ("same" for odd kernels at stride 1)
+  bool reflect = false;  // reflection padding (needs pad < H and pad < W)
+};
+
+// y shape for x [N,C,H,W] and w [K,C,KH,KW]: [N, K, (H+2p-KH)/s+1, (W+2p-KW)/s+1].
+Shape conv2d_output_shape(const Shape& x, const Shape& w, const Conv2dParams& p);
+
+// y = conv(x, w) + bias; bias may be an undefined Tensor (no bias).
+void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tensor& bias, const Tensor& y,
+                    const Conv2dParams& p);
+
+// dx += dL/dx, dw += dL/dw, db += dL/db for any of them that is defined. Temporaries (split-K
+// partials, the reflection-padded input gradient) come from `arena` when given.
+void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tensor& dy, const Tensor& dx,
+                     const Tensor& dw, const Tensor& db, const Conv2dParams& p, Arena* arena = nullptr);
+
+}  // namespace vkdba::ops

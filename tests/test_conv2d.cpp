@@ -1,0 +1,103 @@
+// conv2d forward and backward (input, weight, bias) against the double reference, and the
+// reference's backward against finite differences. Odd sizes, channel counts that are not
+// multiples of the register tiles, strides 1 and 2, zero and reflection padding.
+#include "kernels/conv2d.h"
+#include "kernels/conv2d_ref.h"
+#include "tests/support/testing.h"
+
+using namespace vkdba;
+using namespace vkdba::testing;
+
+class Conv2d : public VkTest {};
+
+struct Case {
+  int N, C, H, W, K, k, s, pad;
+  bool reflect, bias;
+};
+
+static std::string name(const Case& c) {
+  return std::to_string(c.N) + "x" + std::to_string(c.C) + "x" + std::to_string(c.H) + "x" + std::to_string(c.W) +
+         "->" + std::to_string(c.K) + " k" + std::to_string(c.k) + " s" + std::to_string(c.s) + " p" +
+         std::to_string(c.pad) + (c.reflect ? " reflect" : " zero") + (c.bias ? " bias" : "");
+}
+
+static ref::Conv2dShape ref_shape(const Case& c) { return {c.N, c.C, c.H, c.W, c.K, c.k, c.k, c.s, c.pad, c.reflect}; }
+
+static std::vector<double> add(const std::vector<float>& a, const std::vector<double>& b) {
+  std::vector<double> r(b.size());
+  for (size_t i = 0; i < b.size(); ++i) r[i] = a[i] + b[i];
+  return r;
+}
+
+static void check_vulkan(Device& dev, const Case& c) {
+  SCOPED_TRACE(name(c));
+  auto rs = ref_shape(c);
+  const int OH = rs.OH(), OW = rs.OW();
+  auto xv = random_floats(size_t(c.N) * c.C * c.H * c.W, 1), wv = random_floats(size_t(c.K) * c.C * c.k * c.k, 2);
+  auto bv = random_floats(c.K, 3), dyv = random_floats(size_t(c.N) * c.K * OH * OW, 4);
+  Tensor x = make_tensor(dev, {c.N, c.C, c.H, c.W}, "x", xv), w = make_tensor(dev, {c.K, c.C, c.k, c.k}, "w", wv);
+  Tensor b = c.bias ? make_tensor(dev, {c.K}, "b", bv) : Tensor{};
+  ops::Conv2dParams p{c.s, c.pad, c.reflect};
+  ASSERT_EQ(ops::conv2d_output_shape(x.shape, w.shape, p), (Shape{c.N, c.K, OH, OW}));
+  Tensor y = make_tensor(dev, {c.N, c.K, OH, OW}, "y");
+  Tensor dy = make_tensor(dev, y.shape, "dy", dyv);
+  // Gradients start non-zero: the backward must add to them.
+  auto dx0 = random_floats(x.numel(), 5), dw0 = random_floats(w.numel(), 6), db0 = random_floats(c.K, 7);
+  Tensor dx = make_tensor(dev, x.shape, "dx", dx0), dw = make_tensor(dev, w.shape, "dw", dw0);
+  Tensor db = make_tensor(dev, {c.K}, "db", db0);
+  Recorder rec(dev);
+  ops::conv2d_forward(rec, x, w, b, y, p);
+  ops::conv2d_backward(rec, x, w, dy, dx, dw, c.bias ? db : Tensor{}, p);
+  rec.run();
+  auto want = ref::conv2d_forward(rs, to_double(xv), to_double(wv), c.bias ? to_double(bv) : std::vector<double>{});
+  EXPECT_CLOSE(y.download(), want, 1e-4);
+  auto g = ref::conv2d_backward(rs, to_double(xv), to_double(wv), to_double(dyv));
+  EXPECT_CLOSE(dx.download(), add(dx0, g.dx), 1e-4);
+  EXPECT_CLOSE(dw.download(), add(dw0, g.dw), 1e-4);
+  if (c.bias) EXPECT_CLOSE(db.download(), add(db0, g.db), 1e-4);
+  else EXPECT_EQ(db.download(), db0);
+}
+
+static const Case kCases[] = {
+    {3, 7, 13, 11, 5, 3, 1, 1, false, true},   {3, 7, 13, 11, 5, 3, 1, 1, true, false},
+    {3, 7, 13, 11, 9, 3, 2, 1, false, false},  {3, 7, 13, 11, 9, 3, 2, 1, true, true},
+    {3, 9, 13, 11, 17, 1, 1, 0, false, true},  {3, 7, 13, 11, 6, 1, 2, 0, false, false},
+    {3, 3, 13, 11, 10, 7, 2, 3, false, false}, {2, 3, 15, 17, 4, 7, 1, 3, true, true},
+    {3, 3, 13, 11, 5, 3, 1, 1, false, true},  // few threads: the weight gradient splits K
+    {1, 20, 5, 7, 19, 3, 1, 1, true, true},    // several channel tiles, tiny image
+};
+
+TEST_F(Conv2d, MatchesReference) {
+  for (const Case& c : kCases) check_vulkan(dev, c);
+}
+
+TEST_F(Conv2d, ReferenceBackwardMatchesFiniteDifferences) {
+  const Case cases[] = {{2, 3, 7, 6, 4, 3, 1, 1, false, true}, {2, 3, 7, 6, 4, 3, 2, 1, true, true},
+                        {1, 2, 9, 8, 3, 7, 2, 3, false, true}, {1, 2, 9, 8, 3, 3, 2, 1, true, false}};
+  for (const Case& c : cases) {
+    auto rs = ref_shape(c);
+    auto x = to_double(random_floats(size_t(c.N) * c.C * c.H * c.W, 11));
+    auto w = to_double(random_floats(size_t(c.K) * c.C * c.k * c.k, 12));
+    auto b = to_double(random_floats(c.K, 13));
+    auto r = to_double(random_floats(size_t(c.N) * c.K * rs.OH() * rs.OW(), 14));
+    auto loss = [&](const std::vector<double>& xx, const std::vector<double>& ww, const std::vector<double>& bb) {
+      auto y = ref::conv2d_forward(rs, xx, ww, bb);
+      double l = 0;
+      for (size_t i = 0; i < y.size(); ++i) l += y[i] * r[i];
+      return l;
+    };
+    auto g = ref::conv2d_backward(rs, x, w, r);
+    expect_gradient([&](const std::vector<double>& v) { return loss(v, w, b); }, x, g.dx, 1e-6, 1e-5, name(c) + " dx");
+    expect_gradient([&](const std::vector<double>& v) { return loss(x, v, b); }, w, g.dw, 1e-6, 1e-5, name(c) + " dw");
+    expect_gradient([&](const std::vector<double>& v) { return loss(x, w, v); }, b, g.db, 1e-6, 1e-5, name(c) + " db");
+  }
+}
+
+TEST_F(Conv2d, RejectsMismatchedShapes) {
+  Tensor x = make_tensor(dev, {1, 3, 8, 8}, "x"), w = make_tensor(dev, {4, 5, 3, 3}, "w");
+  Tensor y = make_tensor(dev, {1, 4, 8, 8}, "y");
+  Recorder rec(dev);
+  EXPECT_THROW(ops::conv2d_forward(rec, x, w, Tensor{}, y, {}), Error);
+  Tensor w2 = make_tensor(dev, {4, 3, 3, 3}, "w2"), y2 = make_tensor(dev, {1, 4, 7, 8}, "y2");
+  EXPECT_THROW(ops::conv2d_forward(rec, x, w2, Tensor{}, y2, {}), Error);
+}
