@@ -35,6 +35,9 @@ PoseList relative_to_first(const PoseList& poses) {
   if (poses.empty()) return out;
   Pose inv0 = poses[0].inverse();
   for (const auto& p : poses) out.push_back(inv0 * p);
+  // Exactly the identity (not inv(T0) T0 with rounding): a prediction without motion then has
+  // exactly zero positions, rather than a 1e-16 direction the ATE scale would blow up.
+  out[0] = Pose::Identity();
   return out;
 }
 
