@@ -33,6 +33,11 @@ function(vkdba_folder_library name)
     file(GLOB_RECURSE s CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/${d}/*.cpp)
     list(APPEND srcs ${s})
   endforeach()
+  # -DVKDBA_ONLY="basic|conv2d" keeps only matching kernels/ files: a developer can build one op
+  # family while another is half-written in the same checkout.
+  if(VKDBA_ONLY AND name STREQUAL "vkdba_kernels")
+    list(FILTER srcs INCLUDE REGEX "/kernels/(${VKDBA_ONLY})[^/]*\\.cpp$")
+  endif()
   if(NOT srcs)
     add_library(${name} INTERFACE)
     target_link_libraries(${name} INTERFACE ${A_DEPS})

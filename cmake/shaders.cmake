@@ -7,6 +7,9 @@
 # shaders that include it. A compile error fails the build with glslang's "file:line" message.
 function(vkdba_add_shaders dir target)
   file(GLOB comps CONFIGURE_DEPENDS ${dir}/*.comp)
+  if(VKDBA_ONLY)  # see VKDBA_ONLY in CMakeLists.txt
+    list(FILTER comps INCLUDE REGEX "/(${VKDBA_ONLY})[^/]*\\.comp$")
+  endif()
   set(gen ${CMAKE_BINARY_DIR}/shaders_gen)
   file(MAKE_DIRECTORY ${gen})
   set(headers)

@@ -5,14 +5,16 @@
 #include "common.glsl"
 layout(local_size_x = 256) in;
 layout(constant_id = 0) const uint OP = 0;
-layout(std430, binding = 0) readonly buffer X { float x[]; };
-layout(std430, binding = 1) readonly buffer Y { float y[]; };
+// Inputs through texel buffers: several times faster than storage loads on lavapipe.
+layout(binding = 0) uniform samplerBuffer xs;
+layout(binding = 1) uniform samplerBuffer ys;
 layout(std430, binding = 2) writeonly buffer Z { float z[]; };
 layout(push_constant) uniform P { uint n; float a; float b; } p;
 void main() {
   uint i = linear_id();
   if (i >= p.n) return;
-  if (OP == 0) z[i] = p.a * x[i] + p.b * y[i];
-  else if (OP == 1) z[i] = x[i] * y[i];
-  else z[i] = p.a * x[i] + p.b;
+  float x = texelFetch(xs, int(i)).x;
+  if (OP == 0) z[i] = p.a * x + p.b * texelFetch(ys, int(i)).x;
+  else if (OP == 1) z[i] = x * texelFetch(ys, int(i)).x;
+  else z[i] = p.a * x + p.b;
 }
