@@ -94,3 +94,10 @@ foreach(src ${TEST_SRCS})
       ENVIRONMENT "VKDBA_TEST_DATA=${CMAKE_SOURCE_DIR}/tests/data;LP_NATIVE_VECTOR_WIDTH=128")
   endif()
 endforeach()
+
+# A shader with an error must fail with glslang's "file:line" message (what the build prints).
+add_test(NAME shader_error_names_file_and_line
+         COMMAND ${GLSLANG} --target-env vulkan1.2 -o ${CMAKE_BINARY_DIR}/broken.spv
+                 ${CMAKE_SOURCE_DIR}/tests/data/broken_shader.comp)
+set_tests_properties(shader_error_names_file_and_line PROPERTIES
+                     PASS_REGULAR_EXPRESSION "broken_shader.comp:5: 'undeclared_variable'")

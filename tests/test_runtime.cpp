@@ -72,6 +72,17 @@ TEST_F(Runtime, OversizedBindingNamesTheTensor) {
   }
 }
 
+TEST_F(Runtime, TooLargeAllocationIsAClearError) {
+  const uint64_t max_alloc = dev.info().max_alloc;
+  if (max_alloc == 0 || max_alloc > (64ull << 30)) GTEST_SKIP() << "no allocation limit to exceed";
+  try {
+    make_tensor(dev, {static_cast<int64_t>(max_alloc / 4 + 1024)}, "giant_cost_volume");
+    FAIL() << "an over-limit allocation was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("giant_cost_volume"), std::string::npos) << e.what();
+  }
+}
+
 TEST_F(Runtime, SplitSubmitsKeepOrder) {
   RecorderOptions o;
   o.max_dispatches_per_submit = 7;
