@@ -34,7 +34,7 @@ void copy(Recorder& rec, const Tensor& src, const Tensor& dst) {
 static void eltwise(Recorder& rec, uint32_t op, const Tensor& x, const Tensor& y, const Tensor& z, float a, float b) {
   struct { uint32_t n; float a, b; } p{static_cast<uint32_t>(z.numel()), a, b};
   // An in-place op binds the same range as input and output; the recorder tracks both.
-  rec.dispatch("eltwise", {texel(x), texel(y), out(z)}, p, groups_1d(rec.device(), z.numel(), 256), {op},
+  rec.dispatch("eltwise", {texel(x), texel(y), out(z)}, p, groups_1d(rec.device(), (z.numel() + 3) / 4, 256), {op},
                {2.0 * z.numel(), 12.0 * z.numel(), shape_text(z.shape)});
 }
 

@@ -102,7 +102,7 @@ int main(int argc, char** argv) {
     double tc = time_ms(reps, [&] { Recorder r(dev); ops::copy(r, a, b); r.run(); });
     std::printf("  %-42s %12.3f %10.2f\n", ("shader copy, texel reads, " + std::to_string(mib) + " MiB").c_str(), tc, bytes / tc * 1e-6);
     double ts = time_ms(reps, [&] { Recorder r(dev); ops::scale_shift(r, a, 1.0f, 0.0f, b); r.run(); });
-    std::printf("  %-42s %12.3f %10.2f\n", "scale_shift a*x+b (eltwise, scalar)", ts, bytes / ts * 1e-6);
+    std::printf("  %-42s %12.3f %10.2f\n", "scale_shift a*x+b (eltwise, texel reads)", ts, bytes / ts * 1e-6);
     double tv = time_ms(reps, [&] { Recorder r(dev); r.copy(a, b); r.run(); });
     std::printf("  %-42s %12.3f %10.2f\n", "vkCmdCopyBuffer", tv, bytes / tv * 1e-6);
     Tensor s = make_tensor(dev, {1}, "bw.sum"), scratch = make_tensor(dev, {ops::reduce_scratch_elems(n)}, "bw.scratch");
