@@ -1,0 +1,59 @@
+#version 450
+#extension GL_GOOGLE_include_directive : require
+// Batch norm 2-D backward, one workgroup per channel, from the saved mean and invstd:
+//   dbeta += sum dy, dgamma += sum dy*xhat,
+//   dx += gamma*invstd*(dy - sum(dy)/M - xhat*sum(dy*xhat)/M)   (TRAIN=1, batch statistics)
+//   dx += gamma*invstd*dy                                        (TRAIN=0, fixed statistics)
+#extension GL_KHR_shader_subgroup_arithmetic : enable
+#extension GL_KHR_shader_subgroup_basic : enable
+#include "common.glsl"
+layout(local_size_x = 256) in;
+layout(constant_id = 0) const uint TRAIN = 1;
+layout(binding = 0) uniform samplerBuffer X;
+layout(binding = 1) uniform samplerBuffer DY;
+layout(binding = 2) uniform samplerBuffer Gamma;
+layout(binding = 3) uniform samplerBuffer Save;
+layout(std430, binding = 4) buffer DX { float dx[]; };
+layout(std430, binding = 5) buffer DG { float dgamma[]; };
+layout(std430, binding = 6) buffer DB { float dbeta[]; };
+layout(push_constant) uniform P { int N, C, HW; uint want_dx; } p;
+shared float partial[256];
+
+float block_sum(float v) {
+  v = subgroupAdd(v);
+  if (subgroupElect()) partial[gl_SubgroupID] = v;
+  barrier();
+  float r = 0.0;
+  for (uint s = 0; s < gl_NumSubgroups; ++s) r += partial[s];
+  barrier();
+  return r;
+}
+
+void main() {
+  const int c = int(gl_WorkGroupID.x), lid = int(gl_LocalInvocationID.x), wg = int(gl_WorkGroupSize.x);
+  const float mean = texelFetch(Save, c).x, invstd = texelFetch(Save, p.C + c).x;
+  float s = 0.0, sx = 0.0;
+  for (int n = 0; n < p.N; ++n)
+    for (int i = lid; i < p.HW; i += wg) {
+      int idx = (n * p.C + c) * p.HW + i;
+      float d = texelFetch(DY, idx).x;
+      s += d;
+      sx += d * (texelFetch(X, idx).x - mean) * invstd;
+    }
+  s = block_sum(s);
+  sx = block_sum(sx);
+  if (lid == 0) {
+    dgamma[c] += sx;
+    dbeta[c] += s;
+  }
+  if (p.want_dx == 0) return;
+  const float count = float(p.N) * float(p.HW);
+  const float k = texelFetch(Gamma, c).x * invstd;
+  const float ms = TRAIN != 0 ? s / count : 0.0, msx = TRAIN != 0 ? sx / count : 0.0;
+  for (int n = 0; n < p.N; ++n)
+    for (int i = lid; i < p.HW; i += wg) {
+      int idx = (n * p.C + c) * p.HW + i;
+      float xhat = (texelFetch(X, idx).x - mean) * invstd;
+      dx[idx] += k * (texelFetch(DY, idx).x - ms - xhat * msx);
+    }
+}

@@ -1,0 +1,69 @@
+#version 450
+#extension GL_GOOGLE_include_directive : require
+// Batch norm 2-D forward, one workgroup per channel. TRAIN=1: batch mean and biased variance
+// (two passes, so large means do not cancel), running statistics updated with `momentum` and
+// the unbiased variance (as PyTorch does); TRAIN=0: the running statistics normalise.
+// Saves mean and 1/sqrt(var+eps) per channel for the backward.
+#extension GL_KHR_shader_subgroup_arithmetic : enable
+#extension GL_KHR_shader_subgroup_basic : enable
+#include "common.glsl"
+layout(local_size_x = 256) in;
+layout(constant_id = 0) const uint TRAIN = 1;
+layout(binding = 0) uniform samplerBuffer X;
+layout(binding = 1) uniform samplerBuffer Gamma;
+layout(binding = 2) uniform samplerBuffer Beta;
+layout(std430, binding = 3) writeonly buffer Y { float y[]; };
+layout(std430, binding = 4) buffer RM { float running_mean[]; };
+layout(std430, binding = 5) buffer RV { float running_var[]; };
+layout(std430, binding = 6) writeonly buffer Save { float save[]; };  // [2, C]: mean, invstd
+layout(push_constant) uniform P { int N, C, HW; float eps, momentum; } p;
+shared float partial[256];
+
+// Sum over the workgroup, returned to every invocation.
+float block_sum(float v) {
+  v = subgroupAdd(v);
+  if (subgroupElect()) partial[gl_SubgroupID] = v;
+  barrier();
+  float r = 0.0;
+  for (uint s = 0; s < gl_NumSubgroups; ++s) r += partial[s];
+  barrier();
+  return r;
+}
+
+void main() {
+  const int c = int(gl_WorkGroupID.x), lid = int(gl_LocalInvocationID.x), wg = int(gl_WorkGroupSize.x);
+  const float count = float(p.N) * float(p.HW);
+  float mean, invstd;
+  if (TRAIN != 0) {
+    float s = 0.0;
+    for (int n = 0; n < p.N; ++n)
+      for (int i = lid; i < p.HW; i += wg) s += texelFetch(X, (n * p.C + c) * p.HW + i).x;
+    mean = block_sum(s) / count;
+    float q = 0.0;
+    for (int n = 0; n < p.N; ++n)
+      for (int i = lid; i < p.HW; i += wg) {
+        float d = texelFetch(X, (n * p.C + c) * p.HW + i).x - mean;
+        q += d * d;
+      }
+    float var = block_sum(q) / count;
+    invstd = inversesqrt(var + p.eps);
+    if (lid == 0) {
+      float unbiased = count > 1.0 ? var * count / (count - 1.0) : var;
+      running_mean[c] = (1.0 - p.momentum) * running_mean[c] + p.momentum * mean;
+      running_var[c] = (1.0 - p.momentum) * running_var[c] + p.momentum * unbiased;
+    }
+  } else {
+    mean = running_mean[c];
+    invstd = inversesqrt(running_var[c] + p.eps);
+  }
+  if (lid == 0) {
+    save[c] = mean;
+    save[p.C + c] = invstd;
+  }
+  const float a = texelFetch(Gamma, c).x * invstd, b = texelFetch(Beta, c).x - mean * a;
+  for (int n = 0; n < p.N; ++n)
+    for (int i = lid; i < p.HW; i += wg) {
+      int idx = (n * p.C + c) * p.HW + i;
+      y[idx] = texelFetch(X, idx).x * a + b;
+    }
+}
