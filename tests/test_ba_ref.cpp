@@ -60,10 +60,10 @@ void check_level(LevelProblem& P, const BAOptions& o, double tol, bool check_mlp
     BAMlpLayout l(P.lv.C);
     Vec sub(P.mlp.begin(), P.mlp.begin() + l.w1), gsub(g.mlp.begin(), g.mlp.begin() + l.w1);
     expect_gradient([&](const Vec& x) { Vec m = P.mlp; std::copy(x.begin(), x.end(), m.begin()); return run(P.lv, m, P.d_init, P.T_init); },
-                    sub, gsub, tol, 1e-6, "mlp.0");
+                    sub, gsub, tol, 1e-5, "mlp.0");
     Vec last(P.mlp.begin() + l.w2, P.mlp.end()), glast(g.mlp.begin() + l.w2, g.mlp.end());
     expect_gradient([&](const Vec& x) { Vec m = P.mlp; std::copy(x.begin(), x.end(), m.begin() + l.w2); return run(P.lv, m, P.d_init, P.T_init); },
-                    last, glast, tol, 1e-6, "mlp.2");
+                    last, glast, tol, 1e-5, "mlp.2");
   }
 }
 
