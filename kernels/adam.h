@@ -6,8 +6,9 @@
 namespace vkdba::ops {
 
 struct AdamParams {
-  float lr = 1e-4f, beta1 = 0.9f, beta2 = 0.999f, eps = 1e-8f;
-  float weight_decay = 0.0f;
+  // Double, as PyTorch holds them: 1 - beta is rounded to float only once.
+  double lr = 1e-4, beta1 = 0.9, beta2 = 0.999, eps = 1e-8;
+  double weight_decay = 0.0;
   bool decoupled = false;  // false: L2 added to the gradient (torch.optim.Adam); true: AdamW
 };
 

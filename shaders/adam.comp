@@ -15,6 +15,7 @@ layout(binding = 4) uniform samplerBuffer Scale;  // Scale[0] multiplies every g
 layout(push_constant) uniform P {
   uint n;
   float lr, b1, b2, eps, wd, bc1, bc2;
+  float omb1, omb2;  // 1 - b1, 1 - b2 rounded from double on the host, as PyTorch does
   uint decoupled, use_scale;
 } p;
 void main() {
@@ -25,8 +26,8 @@ void main() {
   if (p.use_scale != 0) g *= texelFetch(Scale, 0).x;
   if (p.decoupled != 0) w *= 1.0 - p.lr * p.wd;
   else g += p.wd * w;
-  float mi = p.b1 * m[i] + (1.0 - p.b1) * g;
-  float vi = p.b2 * v[i] + (1.0 - p.b2) * g * g;
+  float mi = p.b1 * m[i] + p.omb1 * g;
+  float vi = p.b2 * v[i] + p.omb2 * g * g;
   m[i] = mi;
   v[i] = vi;
   param[i] = w - p.lr * (mi / p.bc1) / (sqrt(vi) / sqrt(p.bc2) + p.eps);

@@ -19,7 +19,7 @@ TEST_F(Adam, StepsMatchReference) {
     auto pv = random_floats(n, 1), gv = random_floats(n, 2, -1e-3f, 1e-3f);
     Tensor p = make_tensor(dev, {n}, "params", pv), g = make_tensor(dev, {n}, "grads", gv);
     Tensor m = make_tensor(dev, {n}, "m"), v = make_tensor(dev, {n}, "v");
-    ops::AdamParams ap{1e-3f, 0.9f, 0.999f, 1e-8f, 0.01f, decoupled};
+    ops::AdamParams ap{1e-3, 0.9, 0.999, 1e-8, 0.01, decoupled};
     ref::AdamState s{to_double(pv), std::vector<double>(n, 0.0), std::vector<double>(n, 0.0)};
     Recorder rec(dev);
     for (int step = 1; step <= 3; ++step) {
