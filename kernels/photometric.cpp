@@ -1,0 +1,178 @@
+#include "kernels/photometric.h"
+
+#include <algorithm>
+
+namespace vkdba::ops {
+
+namespace {
+
+struct MapPush {
+  uint32_t B, C, H, W;
+  float alpha;
+};
+
+MapPush map_check(const char* op, const Tensor& pred, const Tensor& target, const Tensor& map) {
+  if (pred.rank() != 4) fail(op, ": prediction ", pred.describe(), " must be [B,C,H,W]");
+  if (target.shape != pred.shape) fail(op, ": target ", target.describe(), " and prediction ", pred.describe(), " differ in shape");
+  if (pred.dim(2) < 2 || pred.dim(3) < 2) fail(op, ": image ", pred.describe(), " must be at least 2x2 (reflection padding)");
+  Shape ms{pred.dim(0), 1, pred.dim(2), pred.dim(3)};
+  if (map.shape != ms) fail(op, ": map ", map.describe(), " should be ", shape_text(ms));
+  return {uint32_t(pred.dim(0)), uint32_t(pred.dim(1)), uint32_t(pred.dim(2)), uint32_t(pred.dim(3)), 0};
+}
+
+Tensor temp(Recorder& rec, Arena* arena, const Shape& shape, const std::string& name) {
+  return arena ? arena->alloc(shape, name) : make_tensor(rec.device(), shape, name);
+}
+
+// A tensor of `shape` in `slot`, reusing it when it already fits.
+Tensor& ensure(Recorder& rec, Tensor& slot, const Shape& shape, const std::string& name) {
+  if (!slot.defined() || slot.shape != shape) slot = make_tensor(rec.device(), shape, name);
+  return slot;
+}
+
+// Per-source planes of the state start 256 bytes aligned (storage views need 16).
+int64_t plane_stride(int64_t n) { return (n + 63) / 64 * 64; }
+
+// The element step between S views of one buffer at a constant step (then the combine
+// kernel reads them in place), else 0.
+uint64_t constant_step(const std::vector<Tensor>& v) {
+  if (v.size() == 1) return 1;  // one view: the step is never used
+  if (v[1].buf != v[0].buf || v[1].offset <= v[0].offset) return 0;
+  uint64_t step = v[1].offset - v[0].offset;
+  for (size_t s = 2; s < v.size(); ++s)
+    if (v[s].buf != v[0].buf || v[s].offset != v[0].offset + s * step) return 0;
+  return step % 4 == 0 ? step / 4 : 0;
+}
+
+}  // namespace
+
+void photometric_map_forward(Recorder& rec, const Tensor& pred, const Tensor& target, const Tensor& map, float alpha) {
+  MapPush p = map_check("photometric_map_forward", pred, target, map);
+  p.alpha = alpha;
+  const uint64_t n = uint64_t(p.B) * p.H * p.W;
+  rec.dispatch("photometric", {texel(pred), texel(target), out(map)}, p, groups_1d(rec.device(), n, 256), {},
+               {n * p.C * 60.0, n * (p.C * 8.0 + 4), shape_text(pred.shape)});
+}
+
+void photometric_map_backward(Recorder& rec, const Tensor& pred, const Tensor& target, const Tensor& gmap,
+                              const Tensor& gpred, float alpha, Arena* arena) {
+  const char* op = "photometric_map_backward";
+  MapPush p = map_check(op, pred, target, gmap);
+  p.alpha = alpha;
+  if (gpred.shape != pred.shape) fail(op, ": gradient ", gpred.describe(), " should be ", shape_text(pred.shape));
+  const uint64_t n = uint64_t(p.B) * p.C * p.H * p.W;
+  Tensor coef = temp(rec, arena, {3, int64_t(n)}, "photometric.coef");
+  rec.dispatch("photometric_coef", {texel(pred), texel(target), texel(gmap), out(coef)}, p,
+               groups_1d(rec.device(), n, 256), {}, {n * 80.0, n * 24.0, shape_text(pred.shape)});
+  rec.dispatch("photometric_bwd", {texel(pred), texel(target), texel(gmap), texel(coef), inout(gpred)}, p,
+               groups_1d(rec.device(), n, 256), {}, {n * 60.0, n * 20.0, shape_text(pred.shape)});
+}
+
+void loss_finalize(Recorder& rec, const Tensor& partials, int64_t groups, int cols, int slots,
+                   const std::vector<float>& fixed_den, float weight, bool accumulate, const Tensor& sums,
+                   const Tensor& out) {
+  struct {
+    uint32_t groups, cols, slots, accumulate;
+    float weight;
+    float den[4];
+  } p{uint32_t(groups), uint32_t(cols), uint32_t(slots), accumulate ? 1u : 0u, weight, {1, 1, 1, 1}};
+  for (size_t k = 0; k < fixed_den.size() && k < 4; ++k) p.den[k] = fixed_den[k];
+  rec.dispatch("loss_finalize", {in(partials), inout(sums), inout(out.view(0, {1}))}, p, {1, 1, 1}, {},
+               {double(groups) * cols, 4.0 * groups * cols, std::to_string(groups) + "x" + std::to_string(cols)});
+}
+
+namespace {
+
+struct CombinePush {
+  uint32_t n, stride, mstride;
+  float noise;
+  uint32_t seed;
+  float weight;
+};
+
+void check_list(const char* op, const char* what, const std::vector<Tensor>& v, size_t S, const Shape& shape) {
+  if (v.size() != S) fail(op, ": ", S, " warped views but ", v.size(), " ", what);
+  for (auto& t : v)
+    if (t.shape != shape) fail(op, ": ", what, " tensor ", t.describe(), " should be ", shape_text(shape));
+}
+
+}  // namespace
+
+void photometric_loss_forward(Recorder& rec, const Tensor& target, const std::vector<Tensor>& warped,
+                              const std::vector<Tensor>& masks, const std::vector<Tensor>& sources,
+                              const PhotometricLossOptions& opts, const Tensor& out, PhotometricLossState& st) {
+  const char* op = "photometric_loss_forward";
+  const size_t S = warped.size();
+  if (S < 1 || S > 4) fail(op, ": needs 1 to 4 warped views, got ", S);
+  if (target.rank() != 4) fail(op, ": target ", target.describe(), " must be [B,C,H,W]");
+  const int64_t B = target.dim(0), H = target.dim(2), W = target.dim(3), n = B * H * W;
+  check_list(op, "warped", warped, S, target.shape);
+  if (out.numel() < 1) fail(op, ": output ", out.describe(), " is empty");
+  const int64_t stride = plane_stride(n);
+  ensure(rec, st.reproj, {int64_t(S), stride}, "photometric.reproj");
+  for (size_t s = 0; s < S; ++s)
+    photometric_map_forward(rec, warped[s], target, st.reproj.view(s * stride, {B, 1, H, W}), opts.alpha);
+  if (opts.automask) {
+    check_list(op, "sources", sources, S, target.shape);
+    ensure(rec, st.identity, {int64_t(S), stride}, "photometric.identity");
+    for (size_t s = 0; s < S; ++s)
+      photometric_map_forward(rec, sources[s], target, st.identity.view(s * stride, {B, 1, H, W}), opts.alpha);
+  }
+  if (opts.use_valid_mask) {
+    check_list(op, "masks", masks, S, {B, 1, H, W});
+    if (uint64_t step = constant_step(masks)) {
+      st.mask_stride = int64_t(step);
+      // A view spanning all S planes (Tensor::view stays inside the first).
+      st.masks = Tensor{masks[0].buf, masks[0].offset, {int64_t((S - 1) * step) + n}, "photometric.masks"};
+    } else {
+      // Copied into one tensor (kept by the state, reused when it is ours and fits).
+      Shape ms{int64_t(S), stride};
+      bool ours = st.masks.defined() && st.masks.shape == ms &&
+                  std::none_of(masks.begin(), masks.end(), [&](const Tensor& m) { return m.buf == st.masks.buf; });
+      if (!ours) st.masks = make_tensor(rec.device(), ms, "photometric.masks");
+      st.mask_stride = stride;
+      for (size_t s = 0; s < S; ++s) rec.copy(masks[s], st.masks.view(s * stride, {B, 1, H, W}));
+    }
+  }
+  const uint32_t groups = ceil_div(n, 256);
+  const int slots = opts.reduce == SourceReduce::Sum ? int(S) : 1;
+  ensure(rec, st.partials, {int64_t(groups), 2 * slots}, "photometric.partials");
+  ensure(rec, st.sums, {8}, "photometric.sums");
+  CombinePush p{uint32_t(n), uint32_t(stride), uint32_t(st.mask_stride), opts.identity_noise, opts.noise_seed,
+                opts.weight};
+  const Tensor& id = opts.automask ? st.identity : st.reproj;
+  const Tensor& mk = opts.use_valid_mask ? st.masks : st.reproj;
+  rec.dispatch("loss_combine", {texel(st.reproj), texel(id), texel(mk), vkdba::out(st.partials)}, p, {groups, 1, 1},
+               {uint32_t(S), opts.reduce == SourceReduce::Sum ? 0u : 1u, opts.automask ? 1u : 0u,
+                opts.use_valid_mask ? 1u : 0u},
+               {double(n) * S * 4, double(n) * S * 12, shape_text(st.reproj.shape)});
+  loss_finalize(rec, st.partials, groups, 2 * slots, slots, {}, opts.weight, opts.accumulate, st.sums, out);
+}
+
+void photometric_loss_backward(Recorder& rec, const Tensor& target, const std::vector<Tensor>& warped,
+                               const PhotometricLossOptions& opts, const PhotometricLossState& st,
+                               const std::vector<Tensor>& gwarped, Arena* arena) {
+  const char* op = "photometric_loss_backward";
+  const size_t S = warped.size();
+  if (!st.reproj.defined() || st.reproj.dim(0) != int64_t(S)) fail(op, ": state does not come from a forward with ", S, " views");
+  const int64_t B = target.dim(0), H = target.dim(2), W = target.dim(3), n = B * H * W;
+  check_list(op, "warped", warped, S, target.shape);
+  check_list(op, "gwarped", gwarped, S, target.shape);
+  if (opts.automask && !st.identity.defined()) fail(op, ": automask needs the identity maps of forward");
+  if (opts.use_valid_mask && !st.masks.defined()) fail(op, ": the valid mask needs the masks of forward");
+  const int64_t stride = plane_stride(n);
+  Tensor gmap = temp(rec, arena, {int64_t(S), stride}, "photometric.gmap");
+  CombinePush p{uint32_t(n), uint32_t(stride), uint32_t(st.mask_stride), opts.identity_noise, opts.noise_seed,
+                opts.weight};
+  const Tensor& id = opts.automask ? st.identity : st.reproj;
+  const Tensor& mk = opts.use_valid_mask ? st.masks : st.reproj;
+  rec.dispatch("loss_combine_bwd", {texel(st.reproj), texel(id), texel(mk), in(st.sums), out(gmap)}, p,
+               {ceil_div(n, 256), 1, 1},
+               {uint32_t(S), opts.reduce == SourceReduce::Sum ? 0u : 1u, opts.automask ? 1u : 0u,
+                opts.use_valid_mask ? 1u : 0u},
+               {double(n) * S * 4, double(n) * S * 16, shape_text(st.reproj.shape)});
+  for (size_t s = 0; s < S; ++s)
+    photometric_map_backward(rec, warped[s], target, gmap.view(s * stride, {B, 1, H, W}), gwarped[s], opts.alpha, arena);
+}
+
+}  // namespace vkdba::ops
