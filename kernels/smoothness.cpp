@@ -1,0 +1,66 @@
+#include "kernels/smoothness.h"
+
+#include "kernels/photometric.h"
+
+namespace vkdba::ops {
+
+namespace {
+
+constexpr int64_t kChunk = 4096;  // pixels per workgroup of the per-image sums
+
+struct SmoothPush {
+  uint32_t B, C, h, w, G1, G2;
+  float weight;
+};
+
+SmoothPush check(const char* op, const Tensor& disp, const Tensor& img) {
+  if (disp.rank() != 4 || disp.dim(1) != 1) fail(op, ": disparity ", disp.describe(), " must be [B,1,h,w]");
+  if (disp.dim(2) < 2 || disp.dim(3) < 2) fail(op, ": disparity ", disp.describe(), " must be at least 2x2");
+  if (img.rank() != 4 || img.dim(0) != disp.dim(0) || img.dim(2) != disp.dim(2) || img.dim(3) != disp.dim(3))
+    fail(op, ": image ", img.describe(), " does not match disparity ", disp.describe());
+  const int64_t HW = disp.dim(2) * disp.dim(3);
+  return {uint32_t(disp.dim(0)), uint32_t(img.dim(1)), uint32_t(disp.dim(2)), uint32_t(disp.dim(3)),
+          uint32_t((HW + kChunk - 1) / kChunk), uint32_t((HW + 255) / 256), 0};
+}
+
+void ensure(Recorder& rec, Tensor& slot, const Shape& shape, const std::string& name) {
+  if (!slot.defined() || slot.shape != shape) slot = make_tensor(rec.device(), shape, name);
+}
+
+}  // namespace
+
+void smoothness_forward(Recorder& rec, const Tensor& disp, const Tensor& img, float weight, const Tensor& out,
+                        bool accumulate, SmoothnessState& st) {
+  SmoothPush p = check("smoothness_forward", disp, img);
+  p.weight = weight;
+  if (out.numel() < 1) fail("smoothness_forward: output ", out.describe(), " is empty");
+  ensure(rec, st.msum, {p.B, p.G1}, "smoothness.msum");
+  ensure(rec, st.partials, {int64_t(p.B) * p.G2, 2}, "smoothness.partials");
+  ensure(rec, st.sums, {4}, "smoothness.sums");
+  const double n = double(p.B) * p.h * p.w;
+  const std::string label = shape_text(img.shape);
+  rec.dispatch("smooth_stats", {texel(disp), texel(img), vkdba::out(st.msum)}, p, {p.G1, p.B, 1}, {},
+               {n, 4 * n, label});
+  rec.dispatch("smooth", {texel(disp), texel(img), in(st.msum), vkdba::out(st.partials)}, p, {p.G2, p.B, 1}, {},
+               {n * (12.0 + 8 * p.C), n * (8.0 + 8 * p.C), label});
+  const float dx = float(p.B) * p.h * (p.w - 1), dy = float(p.B) * (p.h - 1) * p.w;
+  loss_finalize(rec, st.partials, int64_t(p.B) * p.G2, 2, 2, {dx, dy}, weight, accumulate, st.sums, out);
+}
+
+void smoothness_backward(Recorder& rec, const Tensor& disp, const Tensor& img, float weight,
+                         const SmoothnessState& st, const Tensor& gdisp, Arena* arena) {
+  SmoothPush p = check("smoothness_backward", disp, img);
+  p.weight = weight;
+  if (gdisp.shape != disp.shape) fail("smoothness_backward: gradient ", gdisp.describe(), " should be ", shape_text(disp.shape));
+  if (!st.msum.defined() || st.msum.shape != Shape{p.B, p.G1}) fail("smoothness_backward: state is not from a forward of this shape");
+  Tensor part = arena ? arena->alloc({p.B, p.G1}, "smoothness.bwd_partials")
+                      : make_tensor(rec.device(), {p.B, p.G1}, "smoothness.bwd_partials");
+  const double n = double(p.B) * p.h * p.w;
+  const std::string label = shape_text(img.shape);
+  rec.dispatch("smooth_bwd1", {texel(disp), texel(img), in(st.msum), vkdba::out(part)}, p, {p.G1, p.B, 1}, {},
+               {n * (30.0 + 16 * p.C), n * (20.0 + 16 * p.C), label});
+  rec.dispatch("smooth_bwd2", {texel(disp), texel(img), in(st.msum), in(part), inout(gdisp)}, p, {p.G2, p.B, 1}, {},
+               {n * (30.0 + 16 * p.C), n * (28.0 + 16 * p.C), label});
+}
+
+}  // namespace vkdba::ops
