@@ -1,0 +1,98 @@
+#version 450
+#extension GL_GOOGLE_include_directive : require
+// One pass per level and step: residuals and Jacobians of every (pixel, source) pair, fused with
+// the accumulation of the normal-equation blocks. Each invocation owns one pixel: it writes
+// h_p, e_p, w_p and adds its share of H_ss, g_s, sum |r|, count, sum h and cost into its
+// workgroup's partial sums (subgroup sums, then one row per subgroup in shared memory).
+// J is never stored.
+#extension GL_KHR_shader_subgroup_arithmetic : enable
+#extension GL_KHR_shader_subgroup_basic : enable
+#include "common.glsl"
+#include "ba_common.glsl"
+layout(local_size_x = 64) in;
+layout(constant_id = 0) const uint S = 2;
+layout(constant_id = 1) const uint CMAX = 64;
+#include "ba_push.glsl"
+layout(binding = 0) uniform samplerBuffer fg;  // [B,S,C,H,W] x (F, Gx, Gy, 0)
+layout(binding = 1) uniform samplerBuffer ft;  // [B,C,H,W]
+layout(std430, binding = 2) readonly buffer KB { float Kb[]; };
+layout(std430, binding = 3) readonly buffer DB { float dep[]; };
+layout(std430, binding = 4) readonly buffer TB { vec4 T[]; };
+layout(std430, binding = 5) writeonly buffer PX { float pix[]; };
+layout(std430, binding = 6) writeonly buffer PT { float part[]; };
+const uint KS = 27u * S + CMAX + 3u;  // shared row per subgroup
+shared float sh[16 * KS];              // 64 invocations, subgroups of >= 4
+
+void main() {
+  const uint b = gl_WorkGroupID.y, g = gl_WorkGroupID.x, lid = gl_LocalInvocationID.x;
+  const uint N = p.H * p.W, pxl = g * 64u + lid;
+  const bool live = pxl < N;
+  const uint pp = live ? pxl : 0u;
+  const int i = int(pp / p.W), j = int(pp % p.W);
+  const vec4 Kl = ba_level_K(Kb[9 * b], Kb[9 * b + 2], Kb[9 * b + 4], Kb[9 * b + 5], p.sx, p.sy);
+  const float d = dep[b * N + pp];
+  const uint row = gl_SubgroupID * KS;
+  if (subgroupElect())
+    for (uint c = 0; c < p.C; ++c) sh[row + BA_ABS + c] = 0.0;
+  float h = 0.0, e = 0.0, cnt = 0.0, cost = 0.0;
+  float w[6 * S];
+  for (uint s = 0; s < S; ++s) {
+    mat3 R;
+    vec3 t;
+    ba_pose(T[(b * S + s) * 4], T[(b * S + s) * 4 + 1], T[(b * S + s) * 4 + 2], R, t);
+    BAGeo G = ba_geometry(Kl, R, t, d, i, j, int(p.H), int(p.W), p.z_min);
+    const float m = (live && G.valid) ? 1.0 : 0.0;
+    cnt += m;
+    float Hs[21], gs[6], ws[6];
+    for (int k = 0; k < 21; ++k) Hs[k] = 0.0;
+    for (int k = 0; k < 6; ++k) { gs[k] = 0.0; ws[k] = 0.0; }
+    const int base = int((b * S + s) * p.C * N);
+    for (uint c = 0; c < p.C; ++c) {
+      vec3 val, du, dv;
+      ba_sample(fg, base + int(c * N), int(p.W), G, val, du, dv);
+      const float r = m * (val.x - texelFetch(ft, int((b * p.C + c) * N + pp)).x);
+      const vec3 B3 = m * (val.y * G.P0 + val.z * G.P1);
+      const vec3 Jr = cross(G.X, B3);
+      const float J[6] = float[6](B3.x, B3.y, B3.z, Jr.x, Jr.y, Jr.z);
+      const float Jd = dot(B3, G.a);
+      int kk = 0;
+      for (int x = 0; x < 6; ++x) {
+        for (int y = x; y < 6; ++y) Hs[kk++] += J[x] * J[y];
+        gs[x] += J[x] * r;
+        ws[x] += J[x] * Jd;
+      }
+      h += Jd * Jd;
+      e += Jd * r;
+      cost += r * r;
+      const float ab = subgroupAdd(abs(r));
+      if (subgroupElect()) sh[row + BA_ABS + c] += ab;
+    }
+    for (int k = 0; k < 21; ++k) {
+      const float v = subgroupAdd(Hs[k]);
+      if (subgroupElect()) sh[row + 27 * s + k] = v;
+    }
+    for (int k = 0; k < 6; ++k) {
+      const float v = subgroupAdd(gs[k]);
+      if (subgroupElect()) sh[row + 27 * s + 21 + k] = v;
+      w[6 * s + k] = ws[k];
+    }
+  }
+  if (live) {
+    const uint o = (b * N + pp) * BA_NP;
+    pix[o] = h;
+    pix[o + 1] = e;
+    for (uint k = 0; k < 6 * S; ++k) pix[o + 2 + k] = w[k];
+  }
+  const float vc = subgroupAdd(cnt), vh = subgroupAdd(h), vq = subgroupAdd(cost);
+  if (subgroupElect()) {
+    sh[row + BA_CNT] = vc;
+    sh[row + BA_SUMH] = vh;
+    sh[row + BA_COST] = vq;
+  }
+  barrier();
+  for (uint k = lid; k < BA_K1; k += 64u) {
+    float acc = 0.0;
+    for (uint q = 0; q < gl_NumSubgroups; ++q) acc += sh[q * KS + k];
+    part[(b * p.G + g) * BA_K1 + k] = acc;
+  }
+}
