@@ -38,7 +38,14 @@ void expect_shape(const char* what, const Tensor& t, const Shape& s) {
 // Register-tile sizes per device. The same register-tiled texel-fetch kernels run everywhere;
 // the workgroup is wider on GPUs, where many more invocations are needed in flight.
 struct Tiles { uint32_t wg, tm, tn; };
-Tiles tiles(const Device& dev) { return dev.info().is_cpu ? Tiles{64, 8, 8} : Tiles{128, 8, 4}; }
+// The workgroup shrinks (down to 8, one lavapipe subgroup) when there are few pixels, so the
+// deep, small layers do not spend most lanes on padding.
+Tiles tiles(const Device& dev, uint64_t pixels) {
+  Tiles t = dev.info().is_cpu ? Tiles{64, 8, 8} : Tiles{128, 8, 4};
+  const uint64_t need = (pixels + t.tn - 1) / t.tn;
+  while (t.wg > 8 && t.wg / 2 >= need) t.wg /= 2;
+  return t;
+}
 
 std::string label(const Geometry& g) {
   std::string s = std::to_string(g.N) + "x" + std::to_string(g.C) + "x" + std::to_string(g.H) + "x" +
@@ -64,9 +71,9 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
   Geometry g = geometry(x.shape, w.shape, p);
   expect_shape("output", y, {g.N, g.K, g.OH, g.OW});
   if (bias.defined()) expect_shape("bias", bias, {g.K});
-  Tiles t = tiles(rec.device());
   struct { int N, C, H, W, K, OH, OW; } pc{g.N, g.C, g.H, g.W, g.K, g.OH, g.OW};
   const uint64_t P = uint64_t(g.N) * g.OH * g.OW;
+  Tiles t = tiles(rec.device(), P);
   Groups grid{ceil_div(P, t.wg * t.tn), ceil_div(g.K, t.tm), 1};
   double flops = 2.0 * P * g.K * g.C * g.KH * g.KW;
   rec.dispatch("conv2d_fwd", {texel(x), texel(w), texel(bias.defined() ? bias : w), out(y)}, pc, grid,
@@ -79,7 +86,6 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
                      const Tensor& dw, const Tensor& db, const Conv2dParams& p, Arena* arena) {
   Geometry g = geometry(x.shape, w.shape, p);
   expect_shape("output gradient", dy, {g.N, g.K, g.OH, g.OW});
-  Tiles t = tiles(rec.device());
   const uint64_t P = uint64_t(g.N) * g.OH * g.OW;
   const double flops = 2.0 * P * g.K * g.C * g.KH * g.KW;
   const uint32_t refl = g.reflect ? 1u : 0u;
@@ -90,6 +96,7 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     const int GH = g.reflect ? g.H + 2 * g.pad : g.H, GW = g.reflect ? g.W + 2 * g.pad : g.W;
     // The largest phase has ceil(G/S) rows and columns.
     const uint64_t Pmax = uint64_t(g.N) * ((GH + g.S - 1) / g.S) * ((GW + g.S - 1) / g.S);
+    Tiles t = tiles(rec.device(), Pmax);
     Groups grid{ceil_div(Pmax, t.wg * t.tn), ceil_div(g.C, t.tm), uint32_t(g.S * g.S)};
     std::vector<uint32_t> spec{t.wg, t.tm, t.tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), uint32_t(g.pad), refl};
     Cost cost{flops, 4.0 * (dy.numel() + w.numel() + 2 * dx.numel()), label(g)};
@@ -107,7 +114,7 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
   if (dw.defined()) {
     expect_shape("weight gradient", dw, w.shape);
     // Narrower input-channel tiles when there are few input channels (the RGB stem).
-    const uint32_t tn = g.C <= 4 ? 4 : t.tn, tm = t.tm, wg = 64;
+    const uint32_t tn = g.C <= 4 ? 4 : 8, tm = 8, wg = 64;
     const uint64_t threads = uint64_t((g.K + tm - 1) / tm) * g.KH * g.KW * ((g.C + tn - 1) / tn);
     const uint64_t target = rec.device().info().is_cpu ? 16384 : 65536;
     uint64_t splits = std::clamp<uint64_t>((target + threads - 1) / threads, 1, std::max<uint64_t>(1, P / 128));
