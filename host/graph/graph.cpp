@@ -221,10 +221,8 @@ void Executor::record_range(Recorder& rec, int first_step, int last_step, CheckR
   const int N = static_cast<int>(g_.nodes_.size());
   Ctx ctx(rec, scratch_, *this);
   for (int t = first_step; t <= last_step; ++t) {
-    if (t == 0) {
-      scratch_.reset();
-      if (opts_.backward) rec.fill_zero(g_.params_.grads());
-    }
+    if (t == 0) scratch_.reset();
+    if (opts_.backward && t == N) rec.fill_zero(g_.params_.grads());
     if (opts_.backward && t < static_cast<int>(zero_at_.size()))
       for (int id : zero_at_[t]) {
         Tensor gt = grad(Value{id});
@@ -262,6 +260,10 @@ void Executor::record_range(Recorder& rec, int first_step, int last_step, CheckR
 void Executor::record(Recorder& rec) {
   const int N = static_cast<int>(g_.nodes_.size());
   record_range(rec, 0, (opts_.backward ? 2 * N : N) - 1, nullptr);
+}
+
+void Executor::record_forward(Recorder& rec) {
+  record_range(rec, 0, static_cast<int>(g_.nodes_.size()) - 1, nullptr);
 }
 
 CheckResult Executor::run_checked(Recorder& rec) {

@@ -118,6 +118,8 @@ class Executor {
 
   // The whole step (forward, and backward when planned with it) into rec; run it after.
   void record(Recorder& rec);
+  // Only the forward half (evaluation of a training graph, e.g. a validation loss).
+  void record_forward(Recorder& rec);
   // Runs node by node, checking after each that its outputs (forward) and the gradients it
   // wrote (backward) are finite; stops at the first that is not. Slow: for diagnosis only.
   CheckResult run_checked(Recorder& rec);

@@ -69,6 +69,11 @@ Tensor ParamStore::grad(int i) const {
   return grads_.view(e.offset, e.shape, e.name + ".grad");
 }
 
+Tensor ParamStore::buffers() const {
+  if (!allocated() || n_total_ <= n_train_) return {};
+  return values_.view(n_train_, {n_total_ - n_train_}, "params.buffers");
+}
+
 int64_t ParamStore::trainable_count() const {
   int64_t n = 0;
   for (auto& e : entries_)

@@ -46,6 +46,8 @@ class ParamStore {
   const Tensor& adam_m() const { return m_; }
   const Tensor& adam_v() const { return v_; }
   int64_t trainable_elems() const { return n_train_; }
+  // The non-trainable part of values() (running statistics); undefined when there is none.
+  Tensor buffers() const;
   int64_t trainable_count() const;  // parameters proper, without padding
 
   // Named host copies of the values (PyTorch names), and of the Adam moments under

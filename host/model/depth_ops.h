@@ -1,0 +1,20 @@
+#pragma once
+// Two small depth ops the model needs (shaders/model_*.comp): the sigmoid disparity to depth
+// map of Monodepth2, and the per-image mean normalisation the BA spec applies to the CNN depth
+// before BA and view synthesis. Backward ops ACCUMULATE.
+#include "host/runtime/runtime.h"
+
+namespace vkdba::model {
+
+// depth = 1 / (1/max_depth + (1/min_depth - 1/max_depth) * disp); any shape.
+void disp_to_depth_forward(Recorder& rec, const Tensor& disp, const Tensor& depth, float min_depth, float max_depth);
+// gdisp += gdepth * d depth / d disp, from the forward's depth.
+void disp_to_depth_backward(Recorder& rec, const Tensor& depth, const Tensor& gdepth, const Tensor& gdisp,
+                            float min_depth, float max_depth);
+
+// x [B,...] -> y = x / mean(x[b]) per leading index b; mean [B] is saved for the backward.
+void mean_norm_forward(Recorder& rec, const Tensor& x, const Tensor& y, const Tensor& mean);
+// gx += (gy - mean(gy * y)) / mean, per image.
+void mean_norm_backward(Recorder& rec, const Tensor& y, const Tensor& mean, const Tensor& gy, const Tensor& gx);
+
+}  // namespace vkdba::model

@@ -1,0 +1,401 @@
+#include "host/model/model.h"
+
+#include <cstring>
+#include <sstream>
+
+#include "host/model/depth_ops.h"
+#include "kernels/basic.h"
+#include "kernels/se3.h"
+#include "kernels/warp.h"
+
+namespace vkdba::model {
+
+using graph::Ctx;
+using graph::NodeSpec;
+
+const char* ba_mode_name(BAMode m) { return m == BAMode::Off ? "off" : m == BAMode::On ? "on" : "prior"; }
+
+BAMode parse_ba_mode(const std::string& s) {
+  if (s == "off") return BAMode::Off;
+  if (s == "on") return BAMode::On;
+  if (s == "prior") return BAMode::Prior;
+  fail("--ba takes off, on or prior, not '", s, "'");
+}
+
+ModelConfig preset_config(const std::string& name) {
+  ModelConfig c;
+  c.preset = name;
+  if (name == "cpu") {
+    c.ba_options.levels = 3;
+    c.ba_options.iterations = 2;
+  } else if (name == "paper") {
+    c.height = 192;
+    c.width = 640;
+    c.encoder = {64, {64, 128, 256, 512}};
+    c.decoder = {{16, 32, 64, 128, 256}, false};
+    c.pose_encoder = {64, {64, 128, 256, 512}};
+    c.pose_channels = 256;
+    c.feature_channels = 128;
+    c.ba_options.levels = 3;
+    c.ba_options.iterations = 6;
+  } else if (name == "tiny") {
+    // For tests: every piece of the model at a size finite differences can afford.
+    c.height = 32;
+    c.width = 48;
+    c.batch = 2;
+    c.encoder = {4, {4, 8, 8, 8}};
+    c.decoder = {{4, 4, 4, 8, 8}, false};
+    c.pose_encoder = {4, {4, 8, 8, 8}};
+    c.pose_channels = 8;
+    c.feature_channels = 4;
+    c.ba_options.levels = 3;
+    c.ba_options.iterations = 1;
+  } else {
+    fail("unknown preset '", name, "' (cpu, paper or tiny)");
+  }
+  return c;
+}
+
+std::map<std::string, std::string> ModelConfig::to_metadata() const {
+  std::map<std::string, std::string> m;
+  auto arr = [](const auto& a) {
+    std::string s;
+    for (auto v : a) s += (s.empty() ? "" : ",") + std::to_string(v);
+    return s;
+  };
+  auto num = [](double v) {
+    std::ostringstream os;
+    os.precision(9);
+    os << v;
+    return os.str();
+  };
+  m["model.preset"] = preset;
+  m["model.height"] = std::to_string(height);
+  m["model.width"] = std::to_string(width);
+  m["model.batch"] = std::to_string(batch);
+  m["model.sources"] = std::to_string(sources);
+  m["model.encoder"] = std::to_string(encoder.stem) + ";" + arr(encoder.stages);
+  m["model.decoder"] = arr(decoder.ch) + (decoder.batchnorm ? ";bn" : "");
+  m["model.pose_encoder"] = std::to_string(pose_encoder.stem) + ";" + arr(pose_encoder.stages);
+  m["model.pose_channels"] = std::to_string(pose_channels);
+  m["model.feature_channels"] = std::to_string(feature_channels);
+  m["model.ba"] = ba_mode_name(ba);
+  m["model.ba.levels"] = std::to_string(ba_options.levels);
+  m["model.ba.iterations"] = std::to_string(ba_options.iterations);
+  m["model.ba.prior_weight"] = num(prior_weight);
+  m["model.depth_range"] = num(min_depth) + "," + num(max_depth);
+  m["model.scales"] = std::to_string(scales);
+  m["model.smoothness_weight"] = num(smoothness_weight);
+  m["model.photometric"] = std::string(photometric.reduce == ops::SourceReduce::Min ? "min" : "sum") +
+                           (photometric.automask ? ";automask" : "") + ";alpha=" + num(photometric.alpha);
+  return m;
+}
+
+StepInputs make_step_inputs(const data::Batch& b, const ModelConfig& cfg) {
+  const int B = b.B, F = b.S, H = b.H, W = b.W, S = cfg.sources;
+  if (B != cfg.batch || H != cfg.height || W != cfg.width || F != S + 1)
+    fail("batch of ", B, "x", F, " frames at ", H, "x", W, " does not fit the model (batch ", cfg.batch, ", ", S + 1,
+         " frames at ", cfg.height, "x", cfg.width, ")");
+  const size_t plane = static_cast<size_t>(3) * H * W;
+  const int mid = F / 2;
+  // Frame order per snippet: the target, then the sources in time order.
+  std::vector<int> order = {mid};
+  for (int f = 0; f < F; ++f)
+    if (f != mid) order.push_back(f);
+  StepInputs in;
+  const bool all_frames = cfg.ba != BAMode::Off;
+  const int nf = all_frames ? F : 1;
+  in.frames.resize(static_cast<size_t>(B) * nf * plane);
+  in.pairs.resize(static_cast<size_t>(B) * S * 2 * plane);
+  in.target.resize(static_cast<size_t>(B) * plane);
+  in.sources.assign(S, std::vector<float>(static_cast<size_t>(B) * plane));
+  auto norm = [](float v) { return (v - kImageMean) / kImageStd; };
+  for (int bi = 0; bi < B; ++bi) {
+    auto frame = [&](const std::vector<float>& v, int f) { return v.data() + (static_cast<size_t>(bi) * F + f) * plane; };
+    for (int k = 0; k < nf; ++k) {
+      const float* src = frame(b.images_aug, order[k]);
+      float* dst = in.frames.data() + (static_cast<size_t>(bi) * nf + k) * plane;
+      for (size_t i = 0; i < plane; ++i) dst[i] = norm(src[i]);
+    }
+    std::memcpy(in.target.data() + bi * plane, frame(b.images, mid), plane * 4);
+    for (int s = 0; s < S; ++s) {
+      std::memcpy(in.sources[s].data() + bi * plane, frame(b.images, order[s + 1]), plane * 4);
+      float* dst = in.pairs.data() + (static_cast<size_t>(bi) * S + s) * 2 * plane;
+      const float* t = frame(b.images_aug, mid);
+      const float* u = frame(b.images_aug, order[s + 1]);
+      for (size_t i = 0; i < plane; ++i) dst[i] = norm(t[i]), dst[plane + i] = norm(u[i]);
+    }
+  }
+  in.K = b.K;
+  return in;
+}
+
+// ---- model-level nodes ----
+
+static Value disp_to_depth(Graph& g, const std::string& name, Value disp, float lo, float hi) {
+  Value d = g.value(name + ".out", g.shape(disp));
+  NodeSpec n{name, "disp_to_depth", {disp}, {d},
+             [=](const Ctx& c) { disp_to_depth_forward(c.rec, c.t(disp), c.t(d), lo, hi); },
+             [=](const Ctx& c) { disp_to_depth_backward(c.rec, c.t(d), c.g(d), c.g(disp), lo, hi); },
+             std::vector<Value>{d}};
+  g.add(std::move(n));
+  return d;
+}
+
+static Value mean_norm(Graph& g, const std::string& name, Value x) {
+  Value y = g.value(name + ".out", g.shape(x)), m = g.value(name + ".mean", {g.shape(x)[0]});
+  NodeSpec n{name, "mean_norm", {x}, {y, m},
+             [=](const Ctx& c) { mean_norm_forward(c.rec, c.t(x), c.t(y), c.t(m)); },
+             [=](const Ctx& c) { mean_norm_backward(c.rec, c.t(y), c.t(m), c.g(y), c.g(x)); },
+             std::vector<Value>{y, m}};
+  g.add(std::move(n));
+  return y;
+}
+
+// [B*S, 6] pose-network vectors -> [B, S, 4, 4] poses (spec: t = 0.01 v, R = Rx Ry Rz of 0.01 w).
+static Value pose_vec(Graph& g, const std::string& name, Value p, int B, int S) {
+  Value T = g.value(name + ".out", {B, S, 4, 4});
+  const Shape ps = {B, S, 6};
+  NodeSpec n{name, "pose_vec", {p}, {T},
+             [=](const Ctx& c) { ops::pose_vec_forward(c.rec, c.t(p).reshape(ps), c.t(T)); },
+             [=](const Ctx& c) { ops::pose_vec_backward(c.rec, c.t(p).reshape(ps), c.g(T), c.g(p).reshape(ps)); },
+             std::vector<Value>{p}};
+  g.add(std::move(n));
+  return T;
+}
+
+struct Warped {
+  Value image, mask;
+};
+static Warped warp(Graph& g, const std::string& name, Value src, Value depth, Value pose, int s, Value K) {
+  Shape ws = g.shape(src), ms = g.shape(depth);
+  Value w = g.value(name + ".out", ws), m = g.value(name + ".mask", ms);
+  NodeSpec n{name, "warp", {src, depth, pose, K}, {w, m},
+             [=](const Ctx& c) { ops::warp_forward(c.rec, c.t(src), c.t(depth), c.t(pose), s, c.t(K), c.t(w), c.t(m)); },
+             [=](const Ctx& c) {
+               ops::warp_backward(c.rec, c.t(src), c.t(depth), c.t(pose), s, c.t(K), c.g(w), c.g(src), c.g(depth),
+                                  c.g(pose), {}, &c.scratch);
+             },
+             std::vector<Value>{src, depth, pose, K}};
+  g.add(std::move(n));
+  return {w, m};
+}
+
+static Value photometric_loss(Graph& g, const std::string& name, Value target, const std::vector<Warped>& warped,
+                              const std::vector<Value>& sources, const ops::PhotometricLossOptions& opts) {
+  Value l = g.value(name + ".out", {1});
+  auto state = std::make_shared<ops::PhotometricLossState>();
+  std::vector<Value> ins = {target}, saved = {target};
+  for (auto& w : warped) ins.push_back(w.image), saved.push_back(w.image);
+  for (auto& w : warped) ins.push_back(w.mask);
+  for (Value s : sources) ins.push_back(s);
+  auto gather = [](const Ctx& c, const std::vector<Value>& vs) {
+    std::vector<Tensor> t;
+    for (Value v : vs) t.push_back(c.t(v));
+    return t;
+  };
+  std::vector<Value> wv, mv;
+  for (auto& w : warped) wv.push_back(w.image), mv.push_back(w.mask);
+  NodeSpec n{name, "photometric_loss", ins, {l},
+             [=](const Ctx& c) {
+               ops::photometric_loss_forward(c.rec, c.t(target), gather(c, wv), gather(c, mv), gather(c, sources), opts,
+                                             c.t(l), *state);
+             },
+             [=](const Ctx& c) {
+               std::vector<Tensor> gw;
+               for (Value v : wv) gw.push_back(c.g(v));
+               // Terminal: the op's backward takes dTotal/dterm = 1, with its weight.
+               ops::photometric_loss_backward(c.rec, c.t(target), gather(c, wv), opts, *state, gw, &c.scratch);
+             },
+             saved};
+  g.add(std::move(n));
+  return l;
+}
+
+// The total of the loss terms. Every term is terminal (its backward assumes dTotal/dterm = 1
+// and applies its own weight), so this node's backward records nothing.
+static Value total_loss(Graph& g, const std::vector<Value>& terms) {
+  Value l = g.value("loss", {1});
+  NodeSpec n{"loss", "sum", terms, {l},
+             [=](const Ctx& c) {
+               ops::copy(c.rec, c.t(terms[0]), c.t(l));
+               for (size_t i = 1; i < terms.size(); ++i) ops::axpby(c.rec, 1.0f, c.t(terms[i]), 1.0f, c.t(l), c.t(l));
+             },
+             [](const Ctx&) {}, std::vector<Value>{}};
+  g.add(std::move(n));
+  g.set_loss(l);
+  return l;
+}
+
+// ---- the training graph ----
+
+struct TrainHandles {
+  Value frames, pairs, target, K;
+  std::vector<Value> sources;
+  std::vector<std::pair<std::string, Value>> terms;
+  Value disp0, depth_out, warped0, pose_init, pose_out;
+};
+
+static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
+  Layers L(g, cfg.seed, true);
+  const int B = cfg.batch, S = cfg.sources, H = cfg.height, W = cfg.width;
+  const bool ba = cfg.ba != BAMode::Off;
+  const int F = ba ? S + 1 : 1;
+  TrainHandles h;
+  h.frames = g.input("frames", {B * F, 3, H, W});
+  h.pairs = g.input("pairs", {B * S, 6, H, W});
+  h.target = g.input("target", {B, 3, H, W});
+  for (int s = 0; s < S; ++s) h.sources.push_back(g.input("source_" + std::to_string(s), {B, 3, H, W}));
+  h.K = g.input("K", {B, 3, 3});
+
+  // Shared encoder over the target (and, with BA, every source frame).
+  std::vector<Value> enc = resnet18_encoder(L, "encoder", h.frames, cfg.encoder);
+  std::vector<Value> tfeat = enc;
+  if (ba)
+    for (int i = 0; i < 5; ++i) tfeat[i] = L.frames("encoder.target_" + std::to_string(i), enc[i], F, 0, 1);
+  // D0 = depth(I_t)
+  std::vector<Value> disps = depth_decoder(L, "depth", tfeat, H, W, cfg.decoder);
+  // T0 = pose(I_t, I_s), one pair per source
+  std::vector<Value> penc = resnet18_encoder(L, "pose_encoder", h.pairs, cfg.pose_encoder);
+  Value T0 = pose_vec(g, "pose_vec", pose_decoder(L, "pose", penc[4], cfg.pose_channels), B, S);
+
+  std::vector<Value> depth(cfg.scales);
+  for (int s = 0; s < cfg.scales; ++s) {
+    const std::string n = "depth_" + std::to_string(s);
+    Value d = s == 0 ? disps[0] : L.resize(n + ".up", disps[s], ops::Resample::Bilinear, H, W);
+    depth[s] = mean_norm(g, n + ".norm", disp_to_depth(g, n + ".from_disp", d, cfg.min_depth, cfg.max_depth));
+  }
+  Value T = T0;
+  if (ba) fail("the BA layer is not available in this build (use --ba off)");
+
+  std::vector<Value> loss_terms;
+  for (int s = 0; s < cfg.scales; ++s) {
+    std::vector<Warped> w;
+    Value D = depth[s];
+    for (int k = 0; k < S; ++k)
+      w.push_back(warp(g, "warp_" + std::to_string(s) + "_" + std::to_string(k), h.sources[k], D, T, k, h.K));
+    ops::PhotometricLossOptions po = cfg.photometric;
+    po.weight = 1.0f / cfg.scales;
+    const std::string name = "photometric_" + std::to_string(s);
+    Value l = photometric_loss(g, name, h.target, w, h.sources, po);
+    g.keep(l);
+    h.terms.push_back({name, l});
+    loss_terms.push_back(l);
+    if (s == 0) h.warped0 = w[0].image;
+  }
+  Value total = total_loss(g, loss_terms);
+  h.terms.push_back({"loss", total});
+  h.disp0 = disps[0];
+  h.depth_out = depth[0];
+  h.pose_init = T0;
+  h.pose_out = T;
+  for (Value v : {h.disp0, h.depth_out, h.warped0, h.pose_init, h.pose_out}) g.keep(v);
+  return h;
+}
+
+void register_parameters(graph::ParamStore& params, const ModelConfig& cfg) {
+  Graph g(params);
+  build_train_graph(g, cfg);
+}
+
+TrainModel::TrainModel(Device& dev, graph::ParamStore& params, const ModelConfig& cfg) : cfg_(cfg) {
+  graph_ = std::make_unique<Graph>(params);
+  TrainHandles h = build_train_graph(*graph_, cfg);
+  in_frames_ = h.frames;
+  in_pairs_ = h.pairs;
+  in_target_ = h.target;
+  in_K_ = h.K;
+  in_sources_ = h.sources;
+  terms = h.terms;
+  disp0 = h.disp0;
+  depth_out = h.depth_out;
+  warped0 = h.warped0;
+  pose_init = h.pose_init;
+  pose_out = h.pose_out;
+  exec_ = std::make_unique<graph::Executor>(dev, *graph_);
+}
+
+void TrainModel::upload(const StepInputs& in) {
+  exec_->tensor(in_frames_).upload(in.frames);
+  exec_->tensor(in_pairs_).upload(in.pairs);
+  exec_->tensor(in_target_).upload(in.target);
+  for (size_t s = 0; s < in_sources_.size(); ++s) exec_->tensor(in_sources_[s]).upload(in.sources.at(s));
+  exec_->tensor(in_K_).upload(in.K);
+}
+
+// ---- inference ----
+
+DepthInference::DepthInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch)
+    : dev_(dev), cfg_(cfg), batch_(batch) {
+  if (!params.allocated()) register_parameters(params, cfg);
+  graph_ = std::make_unique<Graph>(params);
+  Layers L(*graph_, cfg.seed, false);
+  in_ = graph_->input("image", {batch, 3, cfg.height, cfg.width});
+  auto enc = resnet18_encoder(L, "encoder", in_, cfg.encoder);
+  auto disps = depth_decoder(L, "depth", enc, cfg.height, cfg.width, cfg.decoder);
+  depth_ = disp_to_depth(*graph_, "depth_0.from_disp", disps[0], cfg.min_depth, cfg.max_depth);
+  graph_->keep(depth_);
+  graph::ExecutorOptions eo;
+  eo.backward = false;
+  exec_ = std::make_unique<graph::Executor>(dev, *graph_, eo);
+}
+
+std::vector<std::vector<float>> DepthInference::run(const std::vector<std::vector<float>>& images) {
+  if (images.empty() || static_cast<int>(images.size()) > batch_)
+    fail("depth inference takes 1 to ", batch_, " images, got ", images.size());
+  const size_t plane = static_cast<size_t>(3) * cfg_.height * cfg_.width;
+  std::vector<float> x(plane * batch_, 0.0f);
+  for (size_t i = 0; i < images.size(); ++i) {
+    if (images[i].size() != plane) fail("depth inference: image ", i, " has ", images[i].size(), " values, expected ", plane);
+    for (size_t k = 0; k < plane; ++k) x[i * plane + k] = (images[i][k] - kImageMean) / kImageStd;
+  }
+  exec_->tensor(in_).upload(x);
+  Recorder rec(dev_);
+  exec_->record(rec);
+  rec.run();
+  auto d = exec_->tensor(depth_).download();
+  const size_t hw = static_cast<size_t>(cfg_.height) * cfg_.width;
+  std::vector<std::vector<float>> out;
+  for (size_t i = 0; i < images.size(); ++i) out.emplace_back(d.begin() + i * hw, d.begin() + (i + 1) * hw);
+  return out;
+}
+
+PoseInference::PoseInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch)
+    : dev_(dev), cfg_(cfg), batch_(batch) {
+  if (!params.allocated()) register_parameters(params, cfg);
+  graph_ = std::make_unique<Graph>(params);
+  Layers L(*graph_, cfg.seed, false);
+  in_ = graph_->input("pairs", {batch, 6, cfg.height, cfg.width});
+  auto penc = resnet18_encoder(L, "pose_encoder", in_, cfg.pose_encoder);
+  pose_ = pose_vec(*graph_, "pose_vec", pose_decoder(L, "pose", penc[4], cfg.pose_channels), batch, 1);
+  graph_->keep(pose_);
+  graph::ExecutorOptions eo;
+  eo.backward = false;
+  exec_ = std::make_unique<graph::Executor>(dev, *graph_, eo);
+}
+
+std::vector<std::array<float, 16>> PoseInference::run(
+    const std::vector<std::pair<std::vector<float>, std::vector<float>>>& pairs) {
+  if (pairs.empty() || static_cast<int>(pairs.size()) > batch_)
+    fail("pose inference takes 1 to ", batch_, " pairs, got ", pairs.size());
+  const size_t plane = static_cast<size_t>(3) * cfg_.height * cfg_.width;
+  std::vector<float> x(2 * plane * batch_, 0.0f);
+  for (size_t i = 0; i < pairs.size(); ++i) {
+    if (pairs[i].first.size() != plane || pairs[i].second.size() != plane)
+      fail("pose inference: pair ", i, " images are not 3x", cfg_.height, "x", cfg_.width);
+    for (size_t k = 0; k < plane; ++k) {
+      x[2 * i * plane + k] = (pairs[i].first[k] - kImageMean) / kImageStd;
+      x[(2 * i + 1) * plane + k] = (pairs[i].second[k] - kImageMean) / kImageStd;
+    }
+  }
+  exec_->tensor(in_).upload(x);
+  Recorder rec(dev_);
+  exec_->record(rec);
+  rec.run();
+  auto T = exec_->tensor(pose_).download();
+  std::vector<std::array<float, 16>> out(pairs.size());
+  for (size_t i = 0; i < pairs.size(); ++i) std::copy(T.begin() + i * 16, T.begin() + (i + 1) * 16, out[i].begin());
+  return out;
+}
+
+}  // namespace vkdba::model

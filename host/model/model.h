@@ -1,0 +1,132 @@
+#pragma once
+// The model and its training step, written as the paper writes it:
+//   features = fpn(encoder(I)), D0 = depth(I_t), T0 = pose(I_t, I_s),
+//   D, T = ba(features, D0, T0),
+//   L = photometric(warp(I_s, D, T, K), I_t) + smoothness(D, I_t)
+// as one graph (host/graph) whose forward and backward the executor records into one recorder.
+#include <array>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "host/data/loader.h"
+#include "host/graph/graph.h"
+#include "host/model/networks.h"
+#include "kernels/ba_options.h"
+#include "kernels/photometric.h"
+
+namespace vkdba::model {
+
+enum class BAMode { Off, On, Prior };
+const char* ba_mode_name(BAMode m);
+BAMode parse_ba_mode(const std::string& s);  // "off" | "on" | "prior"
+
+// Monodepth2's choice: per-pixel minimum over sources with auto-masking of static pixels.
+inline ops::PhotometricLossOptions default_photometric() {
+  ops::PhotometricLossOptions o;
+  o.reduce = ops::SourceReduce::Min;
+  o.automask = true;
+  o.identity_noise = 1e-5f;
+  return o;
+}
+
+struct ModelConfig {
+  std::string preset = "cpu";
+  int height = 64, width = 192, batch = 4;
+  int sources = 2;  // source frames per snippet (3-frame snippets: the target's neighbours)
+  EncoderConfig encoder{16, {32, 64, 128, 256}};
+  DecoderConfig decoder{{8, 16, 32, 64, 128}, false};
+  EncoderConfig pose_encoder{16, {32, 64, 128, 256}};
+  int pose_channels = 64;
+  int feature_channels = 16;  // FPN channels: the BA layer's C
+  BAMode ba = BAMode::On;
+  BAOptions ba_options;       // levels, iterations, ...; depth_prior is set by BAMode::Prior
+  double prior_weight = 0.1;  // mu of the depth prior in BAMode::Prior
+  float min_depth = 0.1f, max_depth = 100.0f;
+  int scales = 4;
+  float smoothness_weight = 1e-3f;
+  ops::PhotometricLossOptions photometric = default_photometric();
+  uint64_t seed = 0;
+
+  // Every field as text, for checkpoint metadata; a checkpoint of another config is refused.
+  std::map<std::string, std::string> to_metadata() const;
+};
+
+ModelConfig preset_config(const std::string& name);  // "cpu" | "paper" | "tiny" (tests)
+
+// Registers every parameter of the model (all networks, the BA layer's MLPs) in the store by
+// building the training graph without running it; inference graphs need them all allocated.
+void register_parameters(graph::ParamStore& params, const ModelConfig& cfg);
+
+// Images of one batch, laid out as the graph's inputs want them.
+struct StepInputs {
+  std::vector<float> frames;  // [B*(S+1), 3, H, W] augmented, normalised; per snippet target first
+  std::vector<float> pairs;   // [B*S, 6, H, W] augmented, normalised (target, source s)
+  std::vector<float> target;  // [B, 3, H, W] unaugmented, [0,1]
+  std::vector<std::vector<float>> sources;  // S x [B, 3, H, W]
+  std::vector<float> K;       // [B, 3, 3]
+};
+// The loader's batch (frames [B, S+1, 3, H, W], the target in the middle) -> StepInputs.
+StepInputs make_step_inputs(const data::Batch& b, const ModelConfig& cfg);
+// The networks' input normalisation (Monodepth2's): (x - 0.45) / 0.225.
+constexpr float kImageMean = 0.45f, kImageStd = 0.225f;
+
+// The training graph of the whole model.
+class TrainModel {
+ public:
+  TrainModel(Device& dev, graph::ParamStore& params, const ModelConfig& cfg);
+  void upload(const StepInputs& in);
+  graph::Executor& executor() { return *exec_; }
+  graph::Graph& graph() { return *graph_; }
+  const ModelConfig& config() const { return cfg_; }
+
+  // Named scalars the step logs: each loss term and "loss" (the total).
+  std::vector<std::pair<std::string, graph::Value>> terms;
+  graph::Value disp0;        // [B,1,H,W] finest sigmoid disparity
+  graph::Value depth_out;    // [B,1,H,W] the depth the loss used at scale 0 (normalised)
+  graph::Value warped0;      // [B,3,H,W] source 0 warped into the target at scale 0
+  graph::Value pose_init, pose_out;  // [B,S,4,4]
+
+ private:
+  ModelConfig cfg_;
+  std::unique_ptr<graph::Graph> graph_;
+  std::unique_ptr<graph::Executor> exec_;
+  graph::Value in_frames_, in_pairs_, in_target_, in_K_;
+  std::vector<graph::Value> in_sources_;
+};
+
+// Forward-only graphs for evaluation (batch-norm in evaluation mode), sharing the parameters.
+class DepthInference {
+ public:
+  DepthInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch);
+  // images: n <= batch RGB [3,H,W] in [0,1] at the config's size -> depth maps [H*W] (metres up
+  // to the monocular scale).
+  std::vector<std::vector<float>> run(const std::vector<std::vector<float>>& images);
+
+ private:
+  Device& dev_;
+  ModelConfig cfg_;
+  int batch_;
+  std::unique_ptr<graph::Graph> graph_;
+  std::unique_ptr<graph::Executor> exec_;
+  graph::Value in_, depth_;
+};
+
+class PoseInference {
+ public:
+  PoseInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch);
+  // pairs of RGB [3,H,W] in [0,1] (target, source) -> 4x4 row-major T mapping target-camera
+  // points to the source camera.
+  std::vector<std::array<float, 16>> run(const std::vector<std::pair<std::vector<float>, std::vector<float>>>& pairs);
+
+ private:
+  Device& dev_;
+  ModelConfig cfg_;
+  int batch_;
+  std::unique_ptr<graph::Graph> graph_;
+  std::unique_ptr<graph::Executor> exec_;
+  graph::Value in_, pose_;
+};
+
+}  // namespace vkdba::model

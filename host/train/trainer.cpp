@@ -1,0 +1,306 @@
+#include "host/train/trainer.h"
+
+#include <opencv2/imgcodecs.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <nlohmann/json.hpp>
+
+#include "host/common/progress.h"
+#include "host/eval/colormap.h"
+#include "host/eval/plot.h"
+#include "host/eval/report.h"
+#include "kernels/gradnorm.h"
+
+namespace vkdba::train {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+static double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+Trainer::Trainer(Device& dev, TrainConfig cfg) : dev_(dev), cfg_(std::move(cfg)) {
+  cfg_.model.seed = cfg_.seed;
+  model_ = std::make_unique<model::TrainModel>(dev, params_, cfg_.model);
+  norm_result_ = make_tensor(dev, {4}, "grad_norm.result");
+  st_.lr = cfg_.lr;
+}
+
+Trainer::~Trainer() = default;
+
+std::string Trainer::checkpoint_path() const { return (fs::path(cfg_.run_dir) / "checkpoint.safetensors").string(); }
+
+static std::map<std::string, std::string> run_config(const TrainConfig& c) {
+  auto m = c.model.to_metadata();
+  m["train.seed"] = std::to_string(c.seed);
+  return m;
+}
+
+std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
+  auto& ex = model_->executor();
+  model_->upload(in);
+  const int64_t n = params_.trainable_elems();
+  const Tensor grads = params_.grads().view(0, {n});
+  {
+    Recorder rec(dev_);
+    ex.record(rec);
+    ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
+    rec.run();
+  }
+  std::map<std::string, double> out;
+  bool finite = true;
+  for (auto& [name, v] : model_->terms) {
+    const double x = ex.tensor(v).download()[0];
+    out[name] = x;
+    finite = finite && std::isfinite(x);
+  }
+  const auto norm = norm_result_.download();
+  out["grad_norm"] = norm[1];
+  finite = finite && std::isfinite(norm[1]);
+  if (!finite) {
+    // Run the same step again node by node to find the first op whose output is not finite.
+    Recorder rec(dev_);
+    graph::CheckResult r = ex.run_checked(rec);
+    fail("step ", st_.step + 1, ": the ", std::isfinite(out["loss"]) ? "gradient" : "loss", " is not finite (loss ",
+         out["loss"], ", gradient norm ", norm[1], "); ",
+         r.ok ? "no single op produced it when re-run op by op" : r.message(),
+         ". The parameters were not updated; the last good checkpoint is ", checkpoint_path());
+  }
+  ops::AdamParams ap;
+  ap.lr = static_cast<float>(st_.lr);
+  Recorder rec(dev_);
+  ops::adam_step(rec, params_.values().view(0, {n}), grads, params_.adam_m().view(0, {n}), params_.adam_v().view(0, {n}),
+                 st_.step + 1, ap, cfg_.max_grad_norm > 0 ? norm_result_ : Tensor{});
+  rec.run();
+  ++st_.step;
+  return out;
+}
+
+double Trainer::validate_batch(const model::StepInputs& in) {
+  auto& ex = model_->executor();
+  model_->upload(in);
+  // Batch norm in training mode updates its running statistics; validation must not.
+  const Tensor buf = params_.buffers();
+  std::vector<float> saved;
+  if (buf.defined()) saved = buf.download();
+  Recorder rec(dev_);
+  ex.record_forward(rec);
+  rec.run();
+  if (buf.defined()) buf.upload(saved);
+  return ex.tensor(model_->terms.back().second).download()[0];
+}
+
+double Trainer::validate() {
+  data::LoaderConfig lc = cfg_.data;
+  lc.split_file = cfg_.val_split;
+  lc.height = cfg_.model.height;
+  lc.width = cfg_.model.width;
+  lc.batch = cfg_.model.batch;
+  lc.snippet = cfg_.model.sources + 1;
+  lc.augment = false;
+  lc.seed = cfg_.seed;
+  data::Loader loader(lc);
+  loader.start_epoch(0);
+  data::Batch b;
+  double sum = 0;
+  int n = 0;
+  while (n < cfg_.val_batches && loader.next(b)) {
+    sum += validate_batch(model::make_step_inputs(b, cfg_.model));
+    ++n;
+  }
+  return n ? sum / n : NAN;
+}
+
+// RGB planes [3,H,W] in [0,1] -> BGR bytes.
+static cv::Mat rgb_planes_to_bgr(const float* p, int H, int W) {
+  cv::Mat m(H, W, CV_8UC3);
+  const size_t hw = static_cast<size_t>(H) * W;
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const size_t i = static_cast<size_t>(y) * W + x;
+      auto px = [&](int c) { return cv::saturate_cast<uchar>(std::lround(255.0 * std::clamp(p[c * hw + i], 0.0f, 1.0f))); };
+      m.at<cv::Vec3b>(y, x) = {px(2), px(1), px(0)};
+    }
+  return m;
+}
+
+void Trainer::write_picture(const model::StepInputs& in) {
+  auto& ex = model_->executor();
+  const int H = cfg_.model.height, W = cfg_.model.width;
+  const auto disp = ex.tensor(model_->disp0).download();
+  const auto warped = ex.tensor(model_->warped0).download();
+  cv::Mat d(H, W, CV_32F, const_cast<float*>(disp.data()));
+  std::vector<std::vector<cv::Mat>> rows = {
+      {rgb_planes_to_bgr(in.target.data(), H, W), eval::colorize_disparity(d.clone()),
+       rgb_planes_to_bgr(warped.data(), H, W), rgb_planes_to_bgr(in.sources[0].data(), H, W)}};
+  cv::Mat grid = eval::picture_grid(rows, {"input", "disparity", "warped source", "source"}, std::max(W, 320));
+  const fs::path dir = fs::path(cfg_.run_dir) / "pictures";
+  fs::create_directories(dir);
+  char name[64];
+  std::snprintf(name, sizeof name, "step_%06lld.png", static_cast<long long>(st_.step));
+  cv::imwrite((dir / name).string(), grid);
+}
+
+// Keeps only the log lines of steps the checkpoint has (a killed run may have logged more).
+static void truncate_log(const std::string& path, int64_t last_step) {
+  if (!fs::exists(path)) return;
+  std::ifstream in(path);
+  std::vector<std::string> keep;
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    auto j = nlohmann::json::parse(line, nullptr, false);
+    if (!j.is_discarded() && j.contains("step") && j["step"].get<int64_t>() <= last_step) keep.push_back(line);
+  }
+  in.close();
+  std::ofstream out(path, std::ios::trunc);
+  for (auto& l : keep) out << l << "\n";
+}
+
+TrainSummary Trainer::run() {
+  fs::create_directories(cfg_.run_dir);
+  const auto config = run_config(cfg_);
+  const std::string ckpt = checkpoint_path(), log_path = (fs::path(cfg_.run_dir) / "log.jsonl").string();
+  if (cfg_.resume && fs::exists(ckpt)) {
+    st_ = load_checkpoint(ckpt, params_, config);
+    std::cerr << "resuming from " << ckpt << " at step " << st_.step << " (epoch " << st_.epoch << ", lr " << st_.lr << ")\n";
+    truncate_log(log_path, st_.step);
+  } else {
+    if (cfg_.resume) std::cerr << "no checkpoint at " << ckpt << ": starting from scratch\n";
+    st_ = TrainState{};
+    st_.lr = cfg_.lr;
+    std::ofstream(log_path, std::ios::trunc);
+  }
+  std::ofstream log(log_path, std::ios::app);
+
+  data::LoaderConfig lc = cfg_.data;
+  lc.height = cfg_.model.height;
+  lc.width = cfg_.model.width;
+  lc.batch = cfg_.model.batch;
+  lc.snippet = cfg_.model.sources + 1;
+  lc.seed = cfg_.seed;
+  data::Loader loader(lc);
+  if (loader.batches_per_epoch() == 0)
+    fail("the training split ", lc.split_file, " has ", loader.size(), " snippets: not one batch of ", lc.batch);
+
+  TrainSummary sum;
+  const int64_t start_step = st_.step;
+  const auto t0 = Clock::now();
+  const double before = st_.train_seconds;
+  std::unique_ptr<Progress> bar;
+  std::vector<double> step_ms;
+  auto make_bar = [&](int64_t total) {
+    if (cfg_.progress) bar = std::make_unique<Progress>("train", total);
+  };
+  if (cfg_.steps > 0) make_bar(cfg_.steps);
+  auto out_of_time = [&] { return cfg_.minutes > 0 && seconds_since(t0) > cfg_.minutes * 60; };
+  auto done = [&] { return (cfg_.steps > 0 && st_.step >= cfg_.steps) || out_of_time(); };
+
+  data::Batch batch;
+  while (st_.epoch < cfg_.epochs && !done()) {
+    loader.start_epoch(st_.epoch);
+    for (int64_t k = 0; k < st_.batch_in_epoch; ++k)
+      if (!loader.next(batch)) break;  // resuming inside an epoch: skip what was consumed
+    while (!done() && loader.next(batch)) {
+      const model::StepInputs in = model::make_step_inputs(batch, cfg_.model);
+      if (cfg_.before_step) cfg_.before_step(st_.step + 1, params_);
+      const bool profile = st_.step + 1 == cfg_.profile_step;
+      if (profile) {
+        dev_.profiler().clear();
+        dev_.set_profiling(true);
+      }
+      const auto ts = Clock::now();
+      std::map<std::string, double> terms;
+      if (cfg_.check_every_op) {
+        // Debug mode: every op's output is checked as the step runs.
+        model_->upload(in);
+        Recorder rec(dev_);
+        graph::CheckResult r = model_->executor().run_checked(rec);
+        if (!r.ok) fail("step ", st_.step + 1, ": ", r.message(), "; the last good checkpoint is ", ckpt);
+      }
+      terms = step(in);
+      const double ms = 1000 * seconds_since(ts);
+      if (profile) {
+        dev_.set_profiling(false);
+        const fs::path base = fs::path(cfg_.run_dir) / ("profile_step_" + std::to_string(st_.step));
+        std::ofstream(base.string() + ".txt") << dev_.profiler().table(60);
+        dev_.profiler().write_chrome_trace(base.string() + ".json");
+        std::cerr << "\nprofile of step " << st_.step << ": " << base.string() << ".txt, " << base.string() << ".json\n";
+      }
+      step_ms.push_back(ms);
+      ++st_.batch_in_epoch;
+      nlohmann::json j;
+      j["step"] = st_.step;
+      j["epoch"] = st_.epoch;
+      j["lr"] = st_.lr;
+      for (auto& [k, v] : terms) j[k] = v;
+      j["step_ms"] = ms;
+      j["time_s"] = before + seconds_since(t0);
+      log << j.dump() << "\n";
+      log.flush();
+      sum.last_loss = terms["loss"];
+      if (!bar && cfg_.progress && step_ms.size() == 3 && cfg_.minutes > 0) {
+        // Only a time limit: estimate the step count from the first steps.
+        const double per = (step_ms[1] + step_ms[2]) / 2000.0;
+        make_bar(st_.step + static_cast<int64_t>(std::max(0.0, cfg_.minutes * 60 - seconds_since(t0)) / per));
+      }
+      if (bar) {
+        char extra[96];
+        std::snprintf(extra, sizeof extra, "loss %.4f lr %.2g", terms["loss"], st_.lr);
+        bar->update(st_.step, extra);
+      }
+      if (cfg_.picture_every > 0 && st_.step % cfg_.picture_every == 0) write_picture(in);
+      if (!cfg_.val_split.empty() && cfg_.val_every > 0 && st_.step % cfg_.val_every == 0) {
+        const double val = validate();
+        nlohmann::json v;
+        v["step"] = st_.step;
+        v["val_loss"] = val;
+        if (val < st_.best_val * (1 - 1e-3)) {
+          st_.best_val = val;
+          st_.bad_vals = 0;
+        } else if (++st_.bad_vals >= cfg_.plateau_patience) {
+          st_.lr *= cfg_.lr_factor;
+          st_.bad_vals = 0;
+          v["lr_halved_to"] = st_.lr;
+        }
+        log << v.dump() << "\n";
+      }
+      if (cfg_.checkpoint_every > 0 && st_.step % cfg_.checkpoint_every == 0) {
+        st_.train_seconds = before + seconds_since(t0);
+        save_checkpoint(ckpt, params_, st_, config);
+      }
+    }
+    if (!done()) {
+      ++st_.epoch;
+      st_.batch_in_epoch = 0;
+    }
+  }
+  if (bar) bar->finish();
+  st_.train_seconds = before + seconds_since(t0);
+  save_checkpoint(ckpt, params_, st_, config);
+
+  sum.steps = st_.step;
+  sum.steps_this_run = st_.step - start_step;
+  sum.seconds = seconds_since(t0);
+  if (step_ms.size() > 2) {
+    double s = 0;
+    for (size_t i = 2; i < step_ms.size(); ++i) s += step_ms[i];
+    sum.mean_step_ms = s / (step_ms.size() - 2);
+  } else if (!step_ms.empty()) {
+    sum.mean_step_ms = step_ms.back();
+  }
+  auto& ex = model_->executor();
+  sum.peak_activation_bytes = ex.peak_bytes();
+  sum.unplanned_activation_bytes = ex.unplanned_bytes();
+  sum.param_bytes = params_.values().bytes() + 3 * params_.grads().bytes();
+  sum.device_peak_bytes = dev_.peak_bytes_allocated();
+  sum.checkpoint = ckpt;
+  sum.memory_summary = ex.memory_summary();
+  return sum;
+}
+
+}  // namespace vkdba::train

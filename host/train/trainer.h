@@ -1,0 +1,87 @@
+#pragma once
+// The trainer: Adam over the flat parameters, epochs over the loader's snippets, validation
+// with learning-rate halving on plateaus, atomic checkpoints every N steps and at the end
+// (--resume continues where it stopped), a progress bar, a JSON-lines log of every loss term,
+// pictures (input / disparity / warped source), a profiler capture of one chosen step, and a
+// guard that stops on a non-finite loss or gradient naming the step and the first op at fault.
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "host/data/loader.h"
+#include "host/graph/params.h"
+#include "host/model/model.h"
+#include "host/train/checkpoint.h"
+#include "kernels/adam.h"
+
+namespace vkdba::train {
+
+struct TrainConfig {
+  model::ModelConfig model;
+  std::string run_dir = "runs/train";
+  data::LoaderConfig data;   // root, split_file; size/batch/seed are taken from model and seed
+  std::string val_split;     // empty: no validation
+  int64_t steps = 0;         // stop after this many steps in all (0: no limit)
+  double minutes = 0;        // stop after this much training time in this run (0: no limit)
+  int epochs = 20;           // stop after this many epochs
+  float lr = 2e-4f;
+  float max_grad_norm = 0;   // clip the global gradient norm (0: no clipping)
+  int val_every = 200;       // steps between validations
+  int val_batches = 4;
+  int plateau_patience = 2;  // validations without improvement before halving the learning rate
+  float lr_factor = 0.5f;
+  int checkpoint_every = 100;
+  int picture_every = 100;   // 0: none
+  bool resume = false;
+  int64_t profile_step = -1; // capture a per-kernel table and a Chrome trace of this step
+  bool check_every_op = false;  // debug: check every op's output for NaN/Inf (slow)
+  uint64_t seed = 0;
+  bool progress = true;
+  // Testing hook: called before each step's record with the step number.
+  std::function<void(int64_t step, graph::ParamStore&)> before_step;
+};
+
+struct TrainSummary {
+  int64_t steps = 0;            // total optimizer steps (including those before a resume)
+  int64_t steps_this_run = 0;
+  double mean_step_ms = 0;      // excluding the first two steps of the run (pipeline warm-up)
+  double seconds = 0;
+  double last_loss = 0;
+  uint64_t peak_activation_bytes = 0, unplanned_activation_bytes = 0, param_bytes = 0;
+  uint64_t device_peak_bytes = 0;
+  std::string checkpoint;
+  std::string memory_summary;
+};
+
+class Trainer {
+ public:
+  Trainer(Device& dev, TrainConfig cfg);
+  ~Trainer();
+  TrainSummary run();
+  graph::ParamStore& params() { return params_; }
+  model::TrainModel& model() { return *model_; }
+  const TrainState& state() const { return st_; }
+  std::string checkpoint_path() const;
+
+  // One training step on a given batch (used by run() and by tests): records forward,
+  // backward and the gradient norm, checks the loss terms and the norm, then applies Adam.
+  // Returns the loss terms by name (and "grad_norm").
+  std::map<std::string, double> step(const model::StepInputs& in);
+  // Forward only on a batch (validation): the total loss.
+  double validate_batch(const model::StepInputs& in);
+
+ private:
+  void write_picture(const model::StepInputs& in);
+  double validate();
+  Device& dev_;
+  TrainConfig cfg_;
+  graph::ParamStore params_;
+  std::unique_ptr<model::TrainModel> model_;
+  TrainState st_;
+  Tensor norm_result_;
+};
+
+}  // namespace vkdba::train

@@ -1,0 +1,320 @@
+// vkdba: the main command. With no arguments it generates a small dataset (once, cached),
+// trains the cpu preset for a few minutes, evaluates depth and pose on the generated test
+// split and writes a report. Subcommands: all (the default), train, eval, infer.
+#include <Eigen/LU>
+#include <opencv2/imgproc.hpp>
+
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "host/data/gen/dataset.h"
+#include "host/eval/drivers.h"
+#include "host/eval/infer_io.h"
+#include "host/eval/report.h"
+#include "host/model/model.h"
+#include "host/runtime/runtime.h"
+#include "host/train/trainer.h"
+
+using namespace vkdba;
+namespace fs = std::filesystem;
+
+static const char* kHelp = R"(vkdba: self-supervised depth and ego-motion with a feature-metric BA layer
+
+usage: vkdba [command] [options]
+commands:
+  all     (default) generate the dataset if needed, train, evaluate, write the report
+  train   train only (--resume continues a run)
+  eval    evaluate a run's checkpoint on the test split and odometry sequence; write the report
+  infer   depth maps for images, folders or videos: vkdba infer --run DIR --out DIR PATH...
+options:
+  --run DIR            run folder: checkpoint, log.jsonl, pictures, report (default runs/<preset>-ba-<mode>)
+  --data DIR           dataset root; generated there when it holds no dataset (default runs/data)
+  --preset cpu|paper   model size and input size (default cpu: 64x192)
+  --ba off|on|prior    BA layer off (pose CNN only), on, or on with the depth prior (default on)
+  --steps N            stop after N steps in all
+  --minutes M          stop after M minutes of training in this run (default 3 when no --steps)
+  --epochs N           stop after N epochs (default 20)
+  --batch N            batch size (default 4)
+  --lr X               Adam learning rate (default 2e-4)
+  --seed N             seed of initialisation, data order and augmentation (default 0)
+  --resume             continue from the run's checkpoint
+  --checkpoint-every N steps between checkpoints (default 100)
+  --picture-every N    steps between pictures (default 100; 0 none)
+  --val-every N        steps between validation losses (default 200)
+  --profile-step N     write a per-kernel table and Chrome trace of step N into the run folder
+  --check-ops          check every op's output for NaN/Inf each step (slow; for debugging)
+  --ba-iterations N    BA iterations per level
+  --max-images N       evaluate only the first N test images
+  --out DIR            output folder (infer)
+  --no-progress        no progress bars
+  -h, --help           this text
+)";
+
+struct Args {
+  std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out;
+  int64_t steps = 0, profile_step = -1, max_images = -1;
+  double minutes = -1, lr = 2e-4;
+  int epochs = 20, batch = 4, checkpoint_every = 100, picture_every = 100, val_every = 200, ba_iterations = 0;
+  uint64_t seed = 0;
+  bool resume = false, check_ops = false, progress = true;
+  std::vector<std::string> inputs;
+};
+
+static Args parse(int argc, char** argv) {
+  Args a;
+  int i = 1;
+  if (argc > 1 && argv[1][0] != '-') {
+    a.command = argv[1];
+    if (a.command != "all" && a.command != "train" && a.command != "eval" && a.command != "infer")
+      fail("unknown command '", a.command, "' (all, train, eval, infer; --help lists the options)");
+    i = 2;
+  }
+  auto value = [&](const char* flag) -> std::string {
+    if (i + 1 >= argc) fail(flag, " needs a value");
+    return argv[++i];
+  };
+  for (; i < argc; ++i) {
+    const std::string f = argv[i];
+    try {
+      if (f == "-h" || f == "--help") {
+        std::cout << kHelp;
+        std::exit(0);
+      } else if (f == "--run") a.run = value("--run");
+      else if (f == "--data") a.data = value("--data");
+      else if (f == "--preset") a.preset = value("--preset");
+      else if (f == "--ba") a.ba = value("--ba");
+      else if (f == "--out") a.out = value("--out");
+      else if (f == "--steps") a.steps = std::stoll(value("--steps"));
+      else if (f == "--minutes") a.minutes = std::stod(value("--minutes"));
+      else if (f == "--epochs") a.epochs = std::stoi(value("--epochs"));
+      else if (f == "--batch") a.batch = std::stoi(value("--batch"));
+      else if (f == "--lr") a.lr = std::stod(value("--lr"));
+      else if (f == "--seed") a.seed = std::stoull(value("--seed"));
+      else if (f == "--checkpoint-every") a.checkpoint_every = std::stoi(value("--checkpoint-every"));
+      else if (f == "--picture-every") a.picture_every = std::stoi(value("--picture-every"));
+      else if (f == "--val-every") a.val_every = std::stoi(value("--val-every"));
+      else if (f == "--profile-step") a.profile_step = std::stoll(value("--profile-step"));
+      else if (f == "--ba-iterations") a.ba_iterations = std::stoi(value("--ba-iterations"));
+      else if (f == "--max-images") a.max_images = std::stoll(value("--max-images"));
+      else if (f == "--resume") a.resume = true;
+      else if (f == "--check-ops") a.check_ops = true;
+      else if (f == "--no-progress") a.progress = false;
+      else if (!f.empty() && f[0] == '-') fail("unknown option '", f, "' (--help lists them)");
+      else a.inputs.push_back(f);
+    } catch (const std::invalid_argument&) {
+      fail("option ", f, " needs a number, got '", argv[i], "'");
+    }
+  }
+  if (a.minutes < 0) a.minutes = a.steps > 0 ? 0 : 3;
+  if (a.run.empty()) a.run = "runs/" + a.preset + "-ba-" + a.ba;
+  return a;
+}
+
+static model::ModelConfig model_config(const Args& a) {
+  model::ModelConfig m = model::preset_config(a.preset);
+  m.ba = model::parse_ba_mode(a.ba);
+  m.batch = a.batch;
+  m.seed = a.seed;
+  if (a.ba_iterations > 0) m.ba_options.iterations = a.ba_iterations;
+  return m;
+}
+
+static data::GeneratedDataset dataset(const Args& a, const model::ModelConfig& m) {
+  // The generator reuses a dataset it wrote before with the same configuration.
+  return data::generate_default_dataset(a.data, a.seed, m.height, m.width);
+}
+
+// CV_32FC3 RGB (any size) -> planes [3,H,W] at the model's size.
+static std::vector<float> to_planes(const cv::Mat& rgb, int H, int W) {
+  cv::Mat r;
+  cv::resize(rgb, r, cv::Size(W, H), 0, 0, cv::INTER_AREA);
+  std::vector<float> p(static_cast<size_t>(3) * H * W);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const cv::Vec3f v = r.at<cv::Vec3f>(y, x);
+      for (int c = 0; c < 3; ++c) p[(static_cast<size_t>(c) * H + y) * W + x] = v[c];
+    }
+  return p;
+}
+
+struct EvalOutcome {
+  eval::DepthEvalResult depth, flat;
+  std::vector<eval::OdometryEvalResult> pose;
+  double pose_init_ate = 0;
+  std::vector<eval::ReportFrame> frames;
+};
+
+static eval::PosePredictor pose_predictor(model::PoseInference& net, const model::ModelConfig& m) {
+  return [&net, m](const std::vector<cv::Mat>& frames) {
+    std::vector<std::pair<std::vector<float>, std::vector<float>>> pairs;
+    for (size_t i = 0; i + 1 < frames.size(); ++i)
+      pairs.push_back({to_planes(frames[i], m.height, m.width), to_planes(frames[i + 1], m.height, m.width)});
+    auto T = net.run(pairs);
+    // T_i maps camera-i points to camera i+1: X_{i+1} = T_i X_i, so camera i+1 to the first
+    // camera is P_{i+1} = P_i T_i^-1.
+    std::vector<Eigen::Matrix4d> poses = {Eigen::Matrix4d::Identity()};
+    for (auto& t : T) {
+      Eigen::Matrix4d M;
+      for (int r = 0; r < 4; ++r)
+        for (int c = 0; c < 4; ++c) M(r, c) = t[r * 4 + c];
+      M.row(3) << 0, 0, 0, 1;
+      poses.push_back(poses.back() * M.inverse());
+    }
+    return poses;
+  };
+}
+
+static double evaluate_pose_only(Device& dev, graph::ParamStore& params, const model::ModelConfig& m,
+                                 const data::GeneratedDataset& ds, bool progress, std::vector<eval::OdometryEvalResult>* out) {
+  model::PoseInference net(dev, params, m, 4);
+  eval::PoseEvalOptions po;
+  po.progress = progress;
+  double sum = 0;
+  for (auto& seq : ds.odometry_sequences) {
+    auto r = eval::evaluate_pose_odometry(ds.odometry_root, seq, pose_predictor(net, m), po);
+    sum += r.ate.mean;
+    if (out) out->push_back(std::move(r));
+  }
+  return ds.odometry_sequences.empty() ? 0 : sum / ds.odometry_sequences.size();
+}
+
+static EvalOutcome evaluate(Device& dev, graph::ParamStore& params, const model::ModelConfig& m,
+                            const data::GeneratedDataset& ds, const Args& a) {
+  EvalOutcome e;
+  model::DepthInference net(dev, params, m, 1);
+  eval::SplitEvalOptions so;
+  so.max_images = a.max_images;
+  so.progress = a.progress;
+  so.on_frame = [&](int64_t i, const cv::Mat& rgb, const cv::Mat& gt, const cv::Mat& pred) {
+    if (i < 4) e.frames.push_back({"test_" + std::to_string(i), rgb.clone(), gt.clone(), pred.clone(), "", "", ""});
+  };
+  eval::DepthPredictor predict = [&](const cv::Mat& rgb) {
+    auto d = net.run({to_planes(rgb, m.height, m.width)});
+    return cv::Mat(m.height, m.width, CV_32F, d[0].data()).clone();
+  };
+  e.depth = eval::evaluate_depth_split(ds.root, ds.test_split, predict, so);
+  // The baseline the model must beat: a flat depth map (after the same median scaling).
+  so.on_frame = nullptr;
+  so.progress = false;
+  e.flat = eval::evaluate_depth_split(ds.root, ds.test_split,
+                                      [&](const cv::Mat&) { return cv::Mat(m.height, m.width, CV_32F, cv::Scalar(10.0f)); }, so);
+  evaluate_pose_only(dev, params, m, ds, a.progress, &e.pose);
+  return e;
+}
+
+// The generator's split paths already include the dataset root.
+static std::string split_path(const data::GeneratedDataset&, const std::string& s) { return s; }
+
+static int run(const Args& a) {
+  Device dev;
+  const model::ModelConfig m = model_config(a);
+  if (a.command == "infer") {
+    if (a.inputs.empty() || a.out.empty()) fail("infer needs --out DIR and at least one input path");
+    graph::ParamStore params;
+    model::register_parameters(params, m);
+    params.allocate(dev);
+    train::load_weights((fs::path(a.run) / "checkpoint.safetensors").string(), params, m.to_metadata());
+    model::DepthInference net(dev, params, m, 1);
+    eval::InferOptions io;
+    io.out_dir = a.out;
+    io.batch_size = 1;
+    io.progress = a.progress;
+    auto st = eval::run_inference(a.inputs, eval::batch_of([&](const cv::Mat& rgb) {
+      auto d = net.run({to_planes(rgb, m.height, m.width)});
+      cv::Mat out(m.height, m.width, CV_32F, d[0].data());
+      cv::Mat r;
+      cv::resize(out, r, rgb.size(), 0, 0, cv::INTER_LINEAR);
+      return r;
+    }), io);
+    std::cout << "wrote " << st.written.size() << " files for " << st.frames << " frames into " << a.out << "\n";
+    return 0;
+  }
+
+  const data::GeneratedDataset ds = dataset(a, m);
+  fs::create_directories(a.run);
+  double init_ate = -1;
+  train::TrainSummary sum;
+  std::unique_ptr<train::Trainer> trainer;
+  if (a.command == "all" || a.command == "train") {
+    train::TrainConfig tc;
+    tc.model = m;
+    tc.run_dir = a.run;
+    tc.data.root = ds.root;
+    tc.data.split_file = split_path(ds, ds.train_split);
+    tc.val_split = split_path(ds, ds.val_split);
+    tc.steps = a.steps;
+    tc.minutes = a.minutes;
+    tc.epochs = a.epochs;
+    tc.lr = static_cast<float>(a.lr);
+    tc.seed = a.seed;
+    tc.resume = a.resume;
+    tc.checkpoint_every = a.checkpoint_every;
+    tc.picture_every = a.picture_every;
+    tc.val_every = a.val_every;
+    tc.profile_step = a.profile_step;
+    tc.check_every_op = a.check_ops;
+    tc.progress = a.progress;
+    trainer = std::make_unique<train::Trainer>(dev, tc);
+    if (a.command == "all" && !a.resume)
+      init_ate = evaluate_pose_only(dev, trainer->params(), m, ds, false, nullptr);
+    sum = trainer->run();
+    std::printf("trained %lld steps (%lld in this run, %.1f s, %.0f ms/step); %s\n", static_cast<long long>(sum.steps),
+                static_cast<long long>(sum.steps_this_run), sum.seconds, sum.mean_step_ms, sum.memory_summary.c_str());
+    std::printf("checkpoint: %s\n", sum.checkpoint.c_str());
+    if (a.command == "train") return 0;
+  }
+  graph::ParamStore own;
+  graph::ParamStore* params = trainer ? &trainer->params() : &own;
+  if (!trainer) {
+    model::register_parameters(own, m);
+    own.allocate(dev);
+    train::load_weights((fs::path(a.run) / "checkpoint.safetensors").string(), own, m.to_metadata());
+  }
+  EvalOutcome e = evaluate(dev, *params, m, ds, a);
+  nlohmann::json ej = eval::eval_json(&e.depth, e.pose);
+  ej["flat_baseline"] = eval::to_json(e.flat);
+  if (init_ate >= 0) ej["pose_init_ate"] = init_ate;
+  ej["config"] = m.to_metadata();
+  if (sum.steps > 0) {
+    ej["train"] = {{"steps", sum.steps}, {"mean_step_ms", sum.mean_step_ms},
+                   {"peak_activation_bytes", sum.peak_activation_bytes}, {"param_bytes", sum.param_bytes}};
+  }
+  std::ofstream(fs::path(a.run) / "eval.json") << ej.dump(2) << "\n";
+  std::printf("depth abs_rel %.4f (flat depth map: %.4f), a1 %.3f\n", e.depth.mean.abs_rel, e.flat.mean.abs_rel,
+              e.depth.mean.a1);
+  for (auto& p : e.pose)
+    std::printf("pose ATE on sequence %s: %.4f +- %.4f%s\n", p.sequence.c_str(), p.ate.mean, p.ate.std,
+                init_ate >= 0 ? (" (at initialisation: " + std::to_string(init_ate) + ")").c_str() : "");
+
+  eval::ReportInputs ri;
+  ri.title = "vkdba " + m.preset + " preset, BA " + model::ba_mode_name(m.ba);
+  ri.run_dir = a.run;
+  ri.log_path = (fs::path(a.run) / "log.jsonl").string();
+  ri.eval = ej;
+  ri.frames = e.frames;
+  if (!e.pose.empty()) {
+    ri.gt_trajectory = e.pose[0].gt_trajectory;
+    ri.pred_trajectory = e.pose[0].pred_trajectory;
+  }
+  auto ro = eval::write_report(ri, a.run);
+  std::printf("report: %s\n", ro.markdown.c_str());
+  return 0;
+}
+
+int main(int argc, char** argv) {
+  try {
+    return run(parse(argc, argv));
+  } catch (const Error& e) {
+    std::fprintf(stderr, "vkdba: %s\n", e.what());
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "vkdba: %s\n", e.what());
+    return 1;
+  }
+}
