@@ -40,11 +40,17 @@ struct Scene {
   int channels = 3;
   std::vector<std::array<double, 8>> tex;  // per channel: 2 waves (kx, ky, kz, phase)
 
-  static Scene make(int C, uint64_t seed, double freq = 3.0) {
+  // rich: more patches at depths 1.2 - 2.2 (strong parallax, so the pose is well determined).
+  static Scene make(int C, uint64_t seed, double freq = 3.0, bool rich = false) {
     Scene sc;
     sc.channels = C;
     sc.planes.push_back({{-0.15, -0.1, 1.0}, 3.0, -1e9, 1e9, -1e9, 1e9});
     sc.planes.push_back({{0.25, 0.1, 1.0}, 2.2, -0.35, 0.3, -0.3, 0.25});
+    if (rich) {
+      sc.planes.push_back({{-0.3, 0.2, 1.0}, 1.2, -0.7, -0.2, -0.45, 0.0});
+      sc.planes.push_back({{0.2, -0.3, 1.0}, 1.5, 0.25, 0.8, 0.05, 0.5});
+      sc.planes.push_back({{0.0, 0.4, 1.0}, 1.7, -0.6, 0.0, 0.15, 0.6});
+    }
     Rng r(seed);
     for (int c = 0; c < C; ++c) {
       std::array<double, 8> t{};
@@ -183,7 +189,7 @@ inline void perturb(Vec& d, Vec& T, double dn, double rot, double trans, uint64_
 
 // One level of size H x W: rendered features, true depth / poses, perturbed starts.
 inline LevelProblem make_level(int B, int S, int C, int H, int W, uint64_t seed, double blur = 0, double dn = 0.1,
-                               double rot = 0.03, double trans = 0.03, double freq = 3.0) {
+                               double rot = 0.03, double trans = 0.03, double freq = 3.0, bool rich = false) {
   LevelProblem p;
   auto& lv = p.lv;
   lv.B = B, lv.S = S, lv.C = C, lv.H = H, lv.W = W;
@@ -195,7 +201,7 @@ inline LevelProblem make_level(int B, int S, int C, int H, int W, uint64_t seed,
   p.T_true = true_poses(B, S, seed);
   Vec I = identity_pose();
   for (int b = 0; b < B; ++b) {
-    Scene sc = Scene::make(C, seed * 31 + b, freq);
+    Scene sc = Scene::make(C, seed * 31 + b, freq, rich);
     default_K(H, W, &lv.K[9 * b]);
     render_view(sc, &lv.K[9 * b], I.data(), H, W, C, blur, &lv.ft[b * C * N], &p.d_true[b * N]);
     for (int s = 0; s < S; ++s)
