@@ -23,6 +23,22 @@ void disp_to_depth_backward(Recorder& rec, const Tensor& depth, const Tensor& gd
                groups_1d(rec.device(), p.n, 256), {}, {4.0 * p.n, 16.0 * p.n, shape_text(depth.shape)});
 }
 
+// The disparity map's shader with a = 0, b = 1 is the reciprocal.
+void reciprocal_forward(Recorder& rec, const Tensor& x, const Tensor& y) {
+  check_same("reciprocal", x, y);
+  struct { uint32_t n; float a, b; } p{static_cast<uint32_t>(x.numel()), 0.0f, 1.0f};
+  rec.dispatch("model_disp_depth", {texel(x), out(y)}, p, groups_1d(rec.device(), p.n, 256), {},
+               {1.0 * p.n, 8.0 * p.n, shape_text(x.shape)});
+}
+
+void reciprocal_backward(Recorder& rec, const Tensor& y, const Tensor& gy, const Tensor& gx) {
+  check_same("reciprocal backward", y, gy);
+  check_same("reciprocal backward", y, gx);
+  struct { uint32_t n; float a, b; } p{static_cast<uint32_t>(y.numel()), 0.0f, 1.0f};
+  rec.dispatch("model_disp_depth_bwd", {texel(y), texel(gy), inout(gx)}, p, groups_1d(rec.device(), p.n, 256), {},
+               {3.0 * p.n, 16.0 * p.n, shape_text(y.shape)});
+}
+
 void mean_norm_forward(Recorder& rec, const Tensor& x, const Tensor& y, const Tensor& mean) {
   check_same("mean_norm", x, y);
   const int64_t B = x.dim(0);

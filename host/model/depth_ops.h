@@ -12,6 +12,10 @@ void disp_to_depth_forward(Recorder& rec, const Tensor& disp, const Tensor& dept
 void disp_to_depth_backward(Recorder& rec, const Tensor& depth, const Tensor& gdepth, const Tensor& gdisp,
                             float min_depth, float max_depth);
 
+// y = 1 / x (depth <-> disparity); gx += -gy y^2.
+void reciprocal_forward(Recorder& rec, const Tensor& x, const Tensor& y);
+void reciprocal_backward(Recorder& rec, const Tensor& y, const Tensor& gy, const Tensor& gx);
+
 // x [B,...] -> y = x / mean(x[b]) per leading index b; mean [B] is saved for the backward.
 void mean_norm_forward(Recorder& rec, const Tensor& x, const Tensor& y, const Tensor& mean);
 // gx += (gy - mean(gy * y)) / mean, per image.

@@ -4,7 +4,10 @@
 #include <sstream>
 
 #include "host/model/depth_ops.h"
+#include "kernels/ba.h"
+#include "kernels/ba_ref.h"
 #include "kernels/basic.h"
+#include "kernels/smoothness.h"
 #include "kernels/se3.h"
 #include "kernels/warp.h"
 
@@ -212,6 +215,82 @@ static Value photometric_loss(Graph& g, const std::string& name, Value target, c
   return l;
 }
 
+static Value reciprocal(Graph& g, const std::string& name, Value x) {
+  Value y = g.value(name + ".out", g.shape(x));
+  NodeSpec n{name, "reciprocal", {x}, {y},
+             [=](const Ctx& c) { reciprocal_forward(c.rec, c.t(x), c.t(y)); },
+             [=](const Ctx& c) { reciprocal_backward(c.rec, c.t(y), c.g(y), c.g(x)); },
+             std::vector<Value>{y}};
+  g.add(std::move(n));
+  return y;
+}
+
+static Value smoothness(Graph& g, const std::string& name, Value disp, Value img, float weight) {
+  Value l = g.value(name + ".out", {1});
+  auto state = std::make_shared<ops::SmoothnessState>();
+  NodeSpec n{name, "smoothness", {disp, img}, {l},
+             [=](const Ctx& c) { ops::smoothness_forward(c.rec, c.t(disp), c.t(img), weight, c.t(l), false, *state); },
+             // Terminal like the photometric term.
+             [=](const Ctx& c) {
+               ops::smoothness_backward(c.rec, c.t(disp), c.t(img), weight, *state, c.g(disp), &c.scratch);
+             },
+             std::vector<Value>{disp, img}};
+  g.add(std::move(n));
+  return l;
+}
+
+struct BAOut {
+  Value D, T;
+};
+// D, T = ba(features, D0, T0): the multi-level layer; its object keeps the per-step state
+// between the forward and the backward of one step.
+static BAOut ba_layer(Graph& g, Layers& L, const std::string& name, const std::vector<Value>& ft,
+                      const std::vector<Value>& fs, Value D0, Value T0, Value K, const BAOptions& opts, uint64_t seed) {
+  const size_t nl = ft.size();
+  std::vector<Value> mlp;
+  for (size_t l = 0; l < nl; ++l) {
+    const int C = static_cast<int>(g.shape(ft[l])[1]);
+    const ref::Vec init = ref::ba_mlp_init(C, seed + 17 * l);
+    const std::string pname = name + ".level" + std::to_string(l + 1) + ".mlp";
+    mlp.push_back(g.param(pname, {BAMlpLayout(C).total}, std::vector<float>(init.begin(), init.end())));
+  }
+  (void)L;
+  Value D = g.value(name + ".depth", g.shape(D0)), T = g.value(name + ".pose", g.shape(T0));
+  std::vector<Value> ins = ft;
+  ins.insert(ins.end(), fs.begin(), fs.end());
+  ins.insert(ins.end(), mlp.begin(), mlp.end());
+  ins.push_back(D0);
+  ins.push_back(T0);
+  ins.push_back(K);
+  struct Holder {
+    std::unique_ptr<ops::BALayer> layer;
+  };
+  auto h = std::make_shared<Holder>();
+  const int S = static_cast<int>(g.shape(T0)[1]);
+  auto tensors = [S](const Ctx& c, const std::vector<Value>& vs, bool grad, bool five_d = false) {
+    std::vector<Tensor> t;
+    for (Value v : vs) {
+      Tensor x = grad ? c.g(v) : c.t(v);
+      if (five_d) x = x.reshape({x.dim(0), S, x.dim(1) / S, x.dim(2), x.dim(3)});
+      t.push_back(x);
+    }
+    return t;
+  };
+  NodeSpec n{name, "ba", ins, {D, T},
+             [=](const Ctx& c) {
+               if (!h->layer) h->layer = std::make_unique<ops::BALayer>(c.rec.device(), opts);
+               h->layer->forward(c.rec, tensors(c, ft, false), tensors(c, fs, false, true), c.t(D0), c.t(T0), c.t(K),
+                                 tensors(c, mlp, false), c.t(D), c.t(T));
+             },
+             [=](const Ctx& c) {
+               h->layer->backward(c.rec, c.g(D), c.g(T), tensors(c, ft, true), tensors(c, fs, true, true), c.g(D0), c.g(T0),
+                                  tensors(c, mlp, true));
+             },
+             ins};
+  g.add(std::move(n));
+  return {D, T};
+}
+
 // The total of the loss terms. Every term is terminal (its backward assumes dTotal/dterm = 1
 // and applies its own weight), so this node's backward records nothing.
 static Value total_loss(Graph& g, const std::vector<Value>& terms) {
@@ -265,13 +344,31 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
     Value d = s == 0 ? disps[0] : L.resize(n + ".up", disps[s], ops::Resample::Bilinear, H, W);
     depth[s] = mean_norm(g, n + ".norm", disp_to_depth(g, n + ".from_disp", d, cfg.min_depth, cfg.max_depth));
   }
-  Value T = T0;
-  if (ba) fail("the BA layer is not available in this build (use --ba off)");
+  Value T = T0, D_hat = depth[0];
+  if (ba) {
+    // features = fpn(encoder(I)) for every frame; the BA layer takes the target's and the
+    // sources' maps per level, finest first.
+    const int C = cfg.feature_channels;
+    std::vector<Value> pyr = feature_pyramid(L, "fpn", {enc[0], enc[1], enc[2], enc[3]}, C);
+    const int nl = cfg.ba_options.levels;
+    if (nl < 1 || nl > 3) fail("the BA layer takes 1 to 3 pyramid levels, not ", nl);
+    std::vector<Value> ft, fs;
+    for (int l = 0; l < nl; ++l) {
+      ft.push_back(L.frames("fpn.target_" + std::to_string(l + 1), pyr[l], F, 0, 1));
+      // [B, S*C, h, w]: the [B, S, C, h, w] layout the BA layer reads.
+      fs.push_back(L.frames("fpn.sources_" + std::to_string(l + 1), pyr[l], F, 1, S));
+    }
+    BAOptions bo = cfg.ba_options;
+    bo.depth_prior = cfg.ba == BAMode::Prior ? cfg.prior_weight : 0.0;
+    BAOut r = ba_layer(g, L, "ba", ft, fs, depth[0], T0, h.K, bo, cfg.seed);
+    D_hat = r.D;
+    T = r.T;
+  }
 
   std::vector<Value> loss_terms;
   for (int s = 0; s < cfg.scales; ++s) {
     std::vector<Warped> w;
-    Value D = depth[s];
+    Value D = s == 0 ? D_hat : depth[s];
     for (int k = 0; k < S; ++k)
       w.push_back(warp(g, "warp_" + std::to_string(s) + "_" + std::to_string(k), h.sources[k], D, T, k, h.K));
     ops::PhotometricLossOptions po = cfg.photometric;
@@ -282,11 +379,21 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
     h.terms.push_back({name, l});
     loss_terms.push_back(l);
     if (s == 0) h.warped0 = w[0].image;
+    // Edge-aware smoothness of the disparity at this scale, against the image at that scale
+    // (at scale 0 with BA: the refined depth's disparity).
+    const Shape& ds = g.shape(disps[s]);
+    Value img = s == 0 ? h.target : L.resize("target_" + std::to_string(s), h.target, ops::Resample::Area, ds[2], ds[3]);
+    Value disp = s == 0 && ba ? reciprocal(g, "ba.disparity", D_hat) : disps[s];
+    const std::string sname = "smoothness_" + std::to_string(s);
+    Value sl = smoothness(g, sname, disp, img, cfg.smoothness_weight / static_cast<float>(1 << s) / cfg.scales);
+    g.keep(sl);
+    h.terms.push_back({sname, sl});
+    loss_terms.push_back(sl);
   }
   Value total = total_loss(g, loss_terms);
   h.terms.push_back({"loss", total});
   h.disp0 = disps[0];
-  h.depth_out = depth[0];
+  h.depth_out = D_hat;
   h.pose_init = T0;
   h.pose_out = T;
   for (Value v : {h.disp0, h.depth_out, h.warped0, h.pose_init, h.pose_out}) g.keep(v);
