@@ -36,12 +36,21 @@ void expect_shape(const char* what, const Tensor& t, const Shape& s) {
 }
 
 // Register-tile sizes per device. The same register-tiled texel-fetch kernels run everywhere;
-// the workgroup is wider on GPUs, where many more invocations are needed in flight.
+// the workgroup is wider on GPUs, where many more invocations are needed in flight. `rows` is
+// the GEMM's M (output channels forward, input channels for the input gradient): the tile's M
+// side shrinks to it (the 1-channel disparity heads), and on lavapipe it is 16 deep, which
+// measured 1.25x faster than 8 (more FMAs per pixel load). The workgroup shrinks (down to 8,
+// one lavapipe subgroup) when there are few pixels, so the deep, small layers do not spend
+// most lanes on padding.
+uint32_t pow2_at_least(uint64_t n, uint32_t cap) {
+  uint32_t p = 1;
+  while (p < n && p < cap) p *= 2;
+  return p;
+}
 struct Tiles { uint32_t wg, tm, tn; };
-// The workgroup shrinks (down to 8, one lavapipe subgroup) when there are few pixels, so the
-// deep, small layers do not spend most lanes on padding.
-Tiles tiles(const Device& dev, uint64_t pixels) {
-  Tiles t = dev.info().is_cpu ? Tiles{64, 8, 8} : Tiles{128, 8, 4};
+Tiles tiles(const Device& dev, uint64_t pixels, uint64_t rows) {
+  Tiles t = dev.info().is_cpu ? Tiles{64, 16, 8} : Tiles{128, 8, 4};
+  t.tm = pow2_at_least(rows, t.tm);
   const uint64_t need = (pixels + t.tn - 1) / t.tn;
   while (t.wg > 8 && t.wg / 2 >= need) t.wg /= 2;
   return t;
@@ -73,7 +82,7 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
   if (bias.defined()) expect_shape("bias", bias, {g.K});
   struct { int N, C, H, W, K, OH, OW; } pc{g.N, g.C, g.H, g.W, g.K, g.OH, g.OW};
   const uint64_t P = uint64_t(g.N) * g.OH * g.OW;
-  Tiles t = tiles(rec.device(), P);
+  Tiles t = tiles(rec.device(), P, g.K);
   Groups grid{ceil_div(P, t.wg * t.tn), ceil_div(g.K, t.tm), 1};
   double flops = 2.0 * P * g.K * g.C * g.KH * g.KW;
   rec.dispatch("conv2d_fwd", {texel(x), texel(w), texel(bias.defined() ? bias : w), out(y)}, pc, grid,
@@ -96,7 +105,7 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     const int GH = g.reflect ? g.H + 2 * g.pad : g.H, GW = g.reflect ? g.W + 2 * g.pad : g.W;
     // The largest phase has ceil(G/S) rows and columns.
     const uint64_t Pmax = uint64_t(g.N) * ((GH + g.S - 1) / g.S) * ((GW + g.S - 1) / g.S);
-    Tiles t = tiles(rec.device(), Pmax);
+    Tiles t = tiles(rec.device(), Pmax, g.C);
     Groups grid{ceil_div(Pmax, t.wg * t.tn), ceil_div(g.C, t.tm), uint32_t(g.S * g.S)};
     std::vector<uint32_t> spec{t.wg, t.tm, t.tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), uint32_t(g.pad), refl};
     Cost cost{flops, 4.0 * (dy.numel() + w.numel() + 2 * dx.numel()), label(g)};
@@ -114,7 +123,7 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
   if (dw.defined()) {
     expect_shape("weight gradient", dw, w.shape);
     // Narrower input-channel tiles when there are few input channels (the RGB stem).
-    const uint32_t tn = g.C <= 4 ? 4 : 8, tm = 8, wg = 64;
+    const uint32_t tn = g.C <= 4 ? 4 : 8, tm = pow2_at_least(g.K, 8), wg = 64;
     const uint64_t threads = uint64_t((g.K + tm - 1) / tm) * g.KH * g.KW * ((g.C + tn - 1) / tn);
     const uint64_t target = rec.device().info().is_cpu ? 16384 : 65536;
     uint64_t splits = std::clamp<uint64_t>((target + threads - 1) / threads, 1, std::max<uint64_t>(1, P / 128));

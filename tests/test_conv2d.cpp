@@ -65,6 +65,7 @@ static const Case kCases[] = {
     {3, 3, 13, 11, 10, 7, 2, 3, false, false}, {2, 3, 15, 17, 4, 7, 1, 3, true, true},
     {3, 3, 13, 11, 5, 3, 1, 1, false, true},  // few threads: the weight gradient splits K
     {1, 20, 5, 7, 19, 3, 1, 1, true, true},    // several channel tiles, tiny image
+    {3, 7, 13, 11, 1, 3, 1, 1, true, true},    // a 1-channel head: the narrowest tiles
 };
 
 TEST_F(Conv2d, MatchesReference) {
