@@ -1,7 +1,7 @@
 // Times every convolution shape of Monodepth2's networks (ResNet-18 encoder, U-Net depth
 // decoder with reflection padding, disparity heads) forward, backward to the input and backward
 // to the weight, and prints GFLOP/s per shape and the count-weighted totals.
-//   bench_conv [--size 64x192|192x640] [--batch 4] [--reps 5] [--filter substring] [--cpu-time]
+//   bench_conv [--size 64x192|192x640] [--batch 4] [--reps 5] [--filter substring] [--cpu-time] [--min]
 // --cpu-time reports process CPU time / 2 instead of wall time (for a machine shared with others).
 // Each figure is the median over `reps` timed runs after one warm-up run (pipelines compiled).
 #include <algorithm>
@@ -57,7 +57,7 @@ const Layer kLayers[] = {
     {"dec.disp0", 1, 16, 1, 3, 1, 1, true},
 };
 
-bool g_cpu_time = false;
+bool g_cpu_time = false, g_min = false;
 
 // Process CPU time (all threads) in ms: on a shared machine it measures the work done
 // whatever else is running; divided by the 2 worker threads it estimates the unshared wall time.
@@ -67,9 +67,11 @@ double cpu_ms() {
   return (u.ru_utime.tv_sec + u.ru_stime.tv_sec) * 1e3 + (u.ru_utime.tv_usec + u.ru_stime.tv_usec) * 1e-3;
 }
 
+// The median, or with --min the fastest run (on a machine shared with other work the fastest
+// run is the closest to the unshared time).
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
+  return g_min ? v.front() : v[v.size() / 2];
 }
 
 template <class F>
@@ -110,11 +112,13 @@ int main(int argc, char** argv) {
     else if (a == "--reps") reps = std::max(1, std::atoi(next().c_str()));
     else if (a == "--filter") filter = next();
     else if (a == "--cpu-time") g_cpu_time = true;
-    else { std::fprintf(stderr, "usage: bench_conv [--size HxW] [--batch N] [--reps R] [--filter S]\n"); return 2; }
+    else if (a == "--min") g_min = true;
+    else { std::fprintf(stderr, "usage: bench_conv [--size HxW] [--batch N] [--reps R] [--filter S] [--cpu-time] [--min]\n"); return 2; }
   }
   try {
     Device dev;
-    std::printf("conv benchmark %dx%d batch %d, median of %d (%s ms, GFLOP/s)\n", H, W, N, reps, g_cpu_time ? "cpu/2" : "wall");
+    std::printf("conv benchmark %dx%d batch %d, %s of %d (%s ms, GFLOP/s)\n", H, W, N, g_min ? "min" : "median", reps,
+                g_cpu_time ? "cpu/2" : "wall");
     std::printf("%-20s %3s %-26s %9s %7s %9s %7s %9s %7s\n", "layer", "n", "shape", "fwd", "GF/s", "bwd_in", "GF/s",
                 "bwd_w", "GF/s");
     double tot[3] = {0, 0, 0}, totf = 0;

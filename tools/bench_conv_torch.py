@@ -3,7 +3,7 @@
 backward to the input and backward to the weight, timed on 2 threads (the CPU the Vulkan
 kernels run on through lavapipe). Reflection-padded layers pad explicitly (F.pad) in the
 forward; their backward times the convolution on the padded input.
-  python3 tools/bench_conv_torch.py [--size 64x192] [--batch 4] [--reps 5] [--filter S] [--threads 2]
+  python3 tools/bench_conv_torch.py [--size 64x192] [--batch 4] [--reps 5] [--filter S] [--threads 2] [--cpu-time] [--min]
 """
 import argparse
 import statistics
@@ -42,14 +42,20 @@ LAYERS = [
 ]
 
 
+CPU_TIME = False
+USE_MIN = False
+THREADS = 2
+
+
 def median_ms(fn, reps):
+    """Median wall ms; with --cpu-time, process CPU time / threads (as bench_conv --cpu-time)."""
     fn()  # warm-up
     t = []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        t.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(t)
+        t.append((time.process_time() - c0) * 1e3 / THREADS if CPU_TIME else (time.perf_counter() - t0) * 1e3)
+    return min(t) if USE_MIN else statistics.median(t)
 
 
 def main():
@@ -59,11 +65,15 @@ def main():
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--filter", default="")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--cpu-time", action="store_true", help="report process CPU time / threads instead of wall time")
+    ap.add_argument("--min", action="store_true", help="report the fastest run instead of the median")
     a = ap.parse_args()
+    global CPU_TIME, THREADS, USE_MIN
+    CPU_TIME, THREADS, USE_MIN = a.cpu_time, a.threads, a.min
     torch.set_num_threads(a.threads)
     H, W = (int(v) for v in a.size.split("x"))
     N = a.batch
-    print(f"torch {torch.__version__} conv benchmark {H}x{W} batch {N}, {a.threads} threads, median of {a.reps} (ms, GFLOP/s)")
+    print(f"torch {torch.__version__} conv benchmark {H}x{W} batch {N}, {a.threads} threads, {'min' if a.min else 'median'} of {a.reps} ({'cpu/threads' if a.cpu_time else 'wall'} ms, GFLOP/s)")
     print(f"{'layer':20s} {'n':>3s} {'shape':26s} {'fwd':>9s} {'GF/s':>7s} {'bwd_in':>9s} {'GF/s':>7s} {'bwd_w':>9s} {'GF/s':>7s}")
     tot, totf = [0.0, 0.0, 0.0], 0.0
     with torch.no_grad():
