@@ -43,34 +43,46 @@ void main() {
     BAGeo G = ba_geometry(Kl, R, t, d, i, j, int(p.H), int(p.W), p.z_min);
     const float m = (live && G.valid) ? 1.0 : 0.0;
     cnt += m;
-    float Hs[21], gs[6], ws[6];
-    for (int k = 0; k < 21; ++k) Hs[k] = 0.0;
-    for (int k = 0; k < 6; ++k) { gs[k] = 0.0; ws[k] = 0.0; }
+    // Blocks of J^T J in vector types (translation t, rotation r): no indexed arrays, which
+    // lavapipe would keep in scratch memory.
+    mat3 Htt = mat3(0.0), Htr = mat3(0.0), Hrr = mat3(0.0);
+    vec3 gt = vec3(0.0), gr = vec3(0.0), wt = vec3(0.0), wr = vec3(0.0);
     const int base = int((b * S + s) * p.C * N);
     for (uint c = 0; c < p.C; ++c) {
       vec3 val, du, dv;
       ba_sample(fg, base + int(c * N), int(p.W), G, val, du, dv);
       const float r = m * (val.x - texelFetch(ft, int((b * p.C + c) * N + pp)).x);
-      const vec3 B3 = m * (val.y * G.P0 + val.z * G.P1);
-      const vec3 Jr = cross(G.X, B3);
-      const float J[6] = float[6](B3.x, B3.y, B3.z, Jr.x, Jr.y, Jr.z);
-      const float Jd = dot(B3, G.a);
-      int kk = 0;
-      for (int x = 0; x < 6; ++x) {
-        for (int y = x; y < 6; ++y) Hs[kk++] += J[x] * J[y];
-        gs[x] += J[x] * r;
-        ws[x] += J[x] * Jd;
-      }
+      const vec3 Jt = m * (val.y * G.P0 + val.z * G.P1);
+      const vec3 Jr = cross(G.X, Jt);
+      const float Jd = dot(Jt, G.a);
+      Htt += outerProduct(Jt, Jt);
+      Htr += outerProduct(Jr, Jt);  // column x = Jt[x] * Jr: Htr[x][y] = Jt[x] Jr[y]
+      Hrr += outerProduct(Jr, Jr);
+      gt += Jt * r;
+      gr += Jr * r;
+      wt += Jt * Jd;
+      wr += Jr * Jd;
       h += Jd * Jd;
       e += Jd * r;
       cost += r * r;
       const float ab = subgroupAdd(abs(r));
       if (subgroupElect()) sh[row + BA_ABS + c] += ab;
     }
+    // Upper triangle of the 6x6 block, row-major, rows 0-2 translation, 3-5 rotation.
+    float Hs[21];
+    int kk = 0;
+    for (int x = 0; x < 3; ++x) {
+      for (int y = x; y < 3; ++y) Hs[kk++] = Htt[x][y];
+      for (int y = 0; y < 3; ++y) Hs[kk++] = Htr[x][y];
+    }
+    for (int x = 0; x < 3; ++x)
+      for (int y = x; y < 3; ++y) Hs[kk++] = Hrr[x][y];
     for (int k = 0; k < 21; ++k) {
       const float v = subgroupAdd(Hs[k]);
       if (subgroupElect()) sh[row + 27 * s + k] = v;
     }
+    const float gs[6] = float[6](gt.x, gt.y, gt.z, gr.x, gr.y, gr.z);
+    const float ws[6] = float[6](wt.x, wt.y, wt.z, wr.x, wr.y, wr.z);
     for (int k = 0; k < 6; ++k) {
       const float v = subgroupAdd(gs[k]);
       if (subgroupElect()) sh[row + 27 * s + 21 + k] = v;

@@ -73,38 +73,38 @@ void main() {
     vec3 gX = vec3(0.0), ga = vec3(0.0), gP0 = vec3(0.0), gP1 = vec3(0.0);
     float gu = 0.0, gv = 0.0;
     if (live && G.valid) {
-      float gH[36], gg[6], gws[6];
-      for (uint x = 0; x < 6; ++x) {
-        gg[x] = -yv[b * n + 6 * s + x];
-        gws[x] = gpix[o + 2 + 6 * s + x];
-        for (uint z = 0; z < 6; ++z) gH[x * 6 + z] = gM[b * n * n + (6 * s + x) * n + 6 * s + z] * (x == z ? 1.0 + l : 1.0);
-      }
+      // dL/dH_ss = [[A, Bm], [Bm^T, Cm]] (symmetric), with the damping's (1 + lambda) on the
+      // diagonal; dL/dg = -y; dL/dw for this source. Vector types only (no indexed arrays).
+      const uint mo = b * n * n + 6 * s * n + 6 * s;
+      mat3 A, Bm, Cm;
+      for (uint x = 0; x < 3; ++x)
+        for (uint z = 0; z < 3; ++z) {
+          A[z][x] = gM[mo + x * n + z] * (x == z ? 1.0 + l : 1.0);
+          Bm[z][x] = gM[mo + x * n + 3 + z];
+          Cm[z][x] = gM[mo + (3 + x) * n + 3 + z] * (x == z ? 1.0 + l : 1.0);
+        }
+      const uint yo = b * n + 6 * s, wo = o + 2 + 6 * s;
+      const vec3 ggt = -vec3(yv[yo], yv[yo + 1], yv[yo + 2]), ggr = -vec3(yv[yo + 3], yv[yo + 4], yv[yo + 5]);
+      const vec3 gwt = vec3(gpix[wo], gpix[wo + 1], gpix[wo + 2]), gwr = vec3(gpix[wo + 3], gpix[wo + 4], gpix[wo + 5]);
+      const mat3 Bt = transpose(Bm);
       const uint base = (b * S + s) * p.C * N;
       for (uint c = 0; c < p.C; ++c) {
         vec3 val, du, dv;
         ba_sample(fg, int(base + c * N), int(p.W), G, val, du, dv);
         const uint to = (b * p.C + c) * N + pp;
         const float r = val.x - texelFetch(ft, int(to)).x;
-        const vec3 B3 = val.y * G.P0 + val.z * G.P1;
-        const vec3 Jr = cross(G.X, B3);
-        const float J[6] = float[6](B3.x, B3.y, B3.z, Jr.x, Jr.y, Jr.z);
-        const float Jd = dot(B3, G.a);
-        float gr = ge * Jd + gmi[b * p.C + c] * sign(r);
-        for (uint x = 0; x < 6; ++x) gr += J[x] * gg[x];
+        const vec3 Jt = val.y * G.P0 + val.z * G.P1;
+        const vec3 Jr = cross(G.X, Jt);
+        const float Jd = dot(Jt, G.a);
+        const float gr = ge * Jd + gmi[b * p.C + c] * sign(r) + dot(Jt, ggt) + dot(Jr, ggr);
         float ggx = 0.0, ggy = 0.0;
         if (!stopj) {
-          float gJ[6];
-          float gJd = 2.0 * gh * Jd + ge * r;
-          for (uint x = 0; x < 6; ++x) {
-            float v = r * gg[x] + Jd * gws[x];
-            for (uint z = 0; z < 6; ++z) v += 2.0 * J[z] * gH[z * 6 + x];
-            gJ[x] = v;
-            gJd += J[x] * gws[x];
-          }
-          const vec3 gJr = vec3(gJ[3], gJ[4], gJ[5]);
-          const vec3 gB = vec3(gJ[0], gJ[1], gJ[2]) + cross(gJr, G.X) + gJd * G.a;
-          gX += cross(B3, gJr);
-          ga += B3 * gJd;
+          const vec3 gJt = r * ggt + Jd * gwt + 2.0 * (A * Jt + Bm * Jr);
+          const vec3 gJr = r * ggr + Jd * gwr + 2.0 * (Bt * Jt + Cm * Jr);
+          const float gJd = 2.0 * gh * Jd + ge * r + dot(Jt, gwt) + dot(Jr, gwr);
+          const vec3 gB = gJt + cross(gJr, G.X) + gJd * G.a;
+          gX += cross(Jt, gJr);
+          ga += Jt * gJd;
           gP0 += val.y * gB;
           gP1 += val.z * gB;
           ggx = dot(gB, G.P0);
