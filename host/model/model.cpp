@@ -4,6 +4,7 @@
 #include <sstream>
 
 #include "host/model/depth_ops.h"
+#include "host/model/nodes.h"
 #include "kernels/ba.h"
 #include "kernels/ba_ref.h"
 #include "kernels/basic.h"
@@ -43,7 +44,7 @@ ModelConfig preset_config(const std::string& name) {
     c.ba_options.iterations = 6;
   } else if (name == "tiny") {
     // For tests: every piece of the model at a size finite differences can afford.
-    c.height = 32;
+    c.height = 40;  // the smallest with a 2x2 map at 1/32, which reflection padding needs
     c.width = 48;
     c.batch = 2;
     c.encoder = {4, {4, 8, 8, 8}};
@@ -135,7 +136,7 @@ StepInputs make_step_inputs(const data::Batch& b, const ModelConfig& cfg) {
 
 // ---- model-level nodes ----
 
-static Value disp_to_depth(Graph& g, const std::string& name, Value disp, float lo, float hi) {
+Value disp_to_depth(Graph& g, const std::string& name, Value disp, float lo, float hi) {
   Value d = g.value(name + ".out", g.shape(disp));
   NodeSpec n{name, "disp_to_depth", {disp}, {d},
              [=](const Ctx& c) { disp_to_depth_forward(c.rec, c.t(disp), c.t(d), lo, hi); },
@@ -145,7 +146,7 @@ static Value disp_to_depth(Graph& g, const std::string& name, Value disp, float 
   return d;
 }
 
-static Value mean_norm(Graph& g, const std::string& name, Value x) {
+Value mean_norm(Graph& g, const std::string& name, Value x) {
   Value y = g.value(name + ".out", g.shape(x)), m = g.value(name + ".mean", {g.shape(x)[0]});
   NodeSpec n{name, "mean_norm", {x}, {y, m},
              [=](const Ctx& c) { mean_norm_forward(c.rec, c.t(x), c.t(y), c.t(m)); },
@@ -156,7 +157,7 @@ static Value mean_norm(Graph& g, const std::string& name, Value x) {
 }
 
 // [B*S, 6] pose-network vectors -> [B, S, 4, 4] poses (spec: t = 0.01 v, R = Rx Ry Rz of 0.01 w).
-static Value pose_vec(Graph& g, const std::string& name, Value p, int B, int S) {
+Value pose_vec(Graph& g, const std::string& name, Value p, int B, int S) {
   Value T = g.value(name + ".out", {B, S, 4, 4});
   const Shape ps = {B, S, 6};
   NodeSpec n{name, "pose_vec", {p}, {T},
@@ -167,10 +168,7 @@ static Value pose_vec(Graph& g, const std::string& name, Value p, int B, int S) 
   return T;
 }
 
-struct Warped {
-  Value image, mask;
-};
-static Warped warp(Graph& g, const std::string& name, Value src, Value depth, Value pose, int s, Value K) {
+Warped warp(Graph& g, const std::string& name, Value src, Value depth, Value pose, int s, Value K) {
   Shape ws = g.shape(src), ms = g.shape(depth);
   Value w = g.value(name + ".out", ws), m = g.value(name + ".mask", ms);
   NodeSpec n{name, "warp", {src, depth, pose, K}, {w, m},
@@ -184,13 +182,14 @@ static Warped warp(Graph& g, const std::string& name, Value src, Value depth, Va
   return {w, m};
 }
 
-static Value photometric_loss(Graph& g, const std::string& name, Value target, const std::vector<Warped>& warped,
+Value photometric_loss(Graph& g, const std::string& name, Value target, const std::vector<Warped>& warped,
                               const std::vector<Value>& sources, const ops::PhotometricLossOptions& opts) {
   Value l = g.value(name + ".out", {1});
   auto state = std::make_shared<ops::PhotometricLossState>();
   std::vector<Value> ins = {target}, saved = {target};
   for (auto& w : warped) ins.push_back(w.image), saved.push_back(w.image);
-  for (auto& w : warped) ins.push_back(w.mask);
+  // The masks too: the op's state may keep a view of them (not a copy) for its backward.
+  for (auto& w : warped) ins.push_back(w.mask), saved.push_back(w.mask);
   for (Value s : sources) ins.push_back(s);
   auto gather = [](const Ctx& c, const std::vector<Value>& vs) {
     std::vector<Tensor> t;
@@ -215,7 +214,7 @@ static Value photometric_loss(Graph& g, const std::string& name, Value target, c
   return l;
 }
 
-static Value reciprocal(Graph& g, const std::string& name, Value x) {
+Value reciprocal(Graph& g, const std::string& name, Value x) {
   Value y = g.value(name + ".out", g.shape(x));
   NodeSpec n{name, "reciprocal", {x}, {y},
              [=](const Ctx& c) { reciprocal_forward(c.rec, c.t(x), c.t(y)); },
@@ -225,7 +224,7 @@ static Value reciprocal(Graph& g, const std::string& name, Value x) {
   return y;
 }
 
-static Value smoothness(Graph& g, const std::string& name, Value disp, Value img, float weight) {
+Value smoothness(Graph& g, const std::string& name, Value disp, Value img, float weight) {
   Value l = g.value(name + ".out", {1});
   auto state = std::make_shared<ops::SmoothnessState>();
   NodeSpec n{name, "smoothness", {disp, img}, {l},
@@ -239,12 +238,9 @@ static Value smoothness(Graph& g, const std::string& name, Value disp, Value img
   return l;
 }
 
-struct BAOut {
-  Value D, T;
-};
 // D, T = ba(features, D0, T0): the multi-level layer; its object keeps the per-step state
 // between the forward and the backward of one step.
-static BAOut ba_layer(Graph& g, Layers& L, const std::string& name, const std::vector<Value>& ft,
+BAOut ba_layer(Graph& g, Layers& L, const std::string& name, const std::vector<Value>& ft,
                       const std::vector<Value>& fs, Value D0, Value T0, Value K, const BAOptions& opts, uint64_t seed) {
   const size_t nl = ft.size();
   std::vector<Value> mlp;
@@ -293,7 +289,7 @@ static BAOut ba_layer(Graph& g, Layers& L, const std::string& name, const std::v
 
 // The total of the loss terms. Every term is terminal (its backward assumes dTotal/dterm = 1
 // and applies its own weight), so this node's backward records nothing.
-static Value total_loss(Graph& g, const std::vector<Value>& terms) {
+Value total_loss(Graph& g, const std::vector<Value>& terms) {
   Value l = g.value("loss", {1});
   NodeSpec n{"loss", "sum", terms, {l},
              [=](const Ctx& c) {

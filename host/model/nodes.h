@@ -1,0 +1,33 @@
+#pragma once
+// The model-level graph nodes (model.cpp builds the step from them; tests use them alone).
+#include <string>
+#include <vector>
+
+#include "host/model/layers.h"
+#include "kernels/ba_options.h"
+#include "kernels/photometric.h"
+
+namespace vkdba::model {
+
+Value disp_to_depth(Graph& g, const std::string& name, Value disp, float lo, float hi);
+Value mean_norm(Graph& g, const std::string& name, Value x);
+Value reciprocal(Graph& g, const std::string& name, Value x);
+// [B*S, 6] pose-network vectors -> [B, S, 4, 4] poses.
+Value pose_vec(Graph& g, const std::string& name, Value p, int B, int S);
+struct Warped {
+  Value image, mask;
+};
+Warped warp(Graph& g, const std::string& name, Value src, Value depth, Value pose, int s, Value K);
+// Terminal loss terms: their backward takes dTotal/dterm = 1 and applies their own weight.
+Value photometric_loss(Graph& g, const std::string& name, Value target, const std::vector<Warped>& warped,
+                       const std::vector<Value>& sources, const ops::PhotometricLossOptions& opts);
+Value smoothness(Graph& g, const std::string& name, Value disp, Value img, float weight);
+struct BAOut {
+  Value D, T;
+};
+BAOut ba_layer(Graph& g, Layers& L, const std::string& name, const std::vector<Value>& ft, const std::vector<Value>& fs,
+               Value D0, Value T0, Value K, const BAOptions& opts, uint64_t seed);
+// The sum of terminal terms; set as the graph's loss.
+Value total_loss(Graph& g, const std::vector<Value>& terms);
+
+}  // namespace vkdba::model

@@ -1,0 +1,287 @@
+// The model end to end: (1) the networks against the same networks in PyTorch (a golden file
+// from tools/gen_model_golden.py: outputs, every parameter gradient, batch-norm running
+// statistics); (2) one training step of the full model (BA on) at tiny sizes, whose parameter
+// gradients match central finite differences of the loss.
+#include <cmath>
+
+#include "host/graph/graph.h"
+#include "host/model/model.h"
+#include "host/model/networks.h"
+#include "host/model/nodes.h"
+#include "kernels/basic.h"
+#include "tests/support/testing.h"
+
+using namespace vkdba;
+using namespace vkdba::graph;
+using namespace vkdba::model;
+using namespace vkdba::testing;
+
+class ModelTest : public VkTest {};
+
+// sum(w * y) as a terminal loss node: its backward adds w to y's gradient (dTotal/dterm = 1).
+static Value dot_loss(Graph& g, const std::string& name, Value y, Value w) {
+  Value l = g.value(name + ".out", {1});
+  NodeSpec n{name, "dot", {y, w}, {l},
+             [=](const Ctx& c) {
+               Tensor tmp = c.scratch.alloc(c.t(y).shape, name + ".tmp");
+               ops::mul(c.rec, c.t(y), c.t(w), tmp);
+               ops::reduce(c.rec, tmp, c.t(l), ops::ReduceOp::Sum);
+             },
+             [=](const Ctx& c) { ops::axpby(c.rec, 1.0f, c.t(w), 1.0f, c.g(y), c.g(y)); },
+             std::vector<Value>{w}};
+  g.add(std::move(n));
+  return l;
+}
+
+static Value sum_terms(Graph& g, const std::vector<Value>& terms) {
+  Value l = g.value("loss", {1});
+  NodeSpec n{"loss", "sum", terms, {l},
+             [=](const Ctx& c) {
+               ops::copy(c.rec, c.t(terms[0]), c.t(l));
+               for (size_t i = 1; i < terms.size(); ++i) ops::axpby(c.rec, 1.0f, c.t(terms[i]), 1.0f, c.t(l), c.t(l));
+             },
+             [](const Ctx&) {}, std::vector<Value>{}};
+  g.add(std::move(n));
+  g.set_loss(l);
+  return l;
+}
+
+static std::vector<float> sin_weights(int64_t n, int k) {
+  std::vector<float> w(n);
+  for (int64_t i = 0; i < n; ++i) w[i] = static_cast<float>(std::sin(0.37 * i + k));
+  return w;
+}
+
+TEST_F(ModelTest, NetworksMatchPyTorch) {
+  const TensorFile f = read_safetensors(test_data("model_golden.safetensors"));
+  const HostTensor& image = f.get("input.image");
+  const int64_t B = image.shape[0], H = image.shape[2], W = image.shape[3];
+  ParamStore ps;
+  Graph g(ps);
+  Layers L(g, 0, true);
+  const EncoderConfig enc_cfg{4, {4, 4, 4, 4}};
+  Value img = g.input("image", {B, 3, H, W}), pairs = g.input("pairs", {B, 6, H, W});
+  auto enc = resnet18_encoder(L, "encoder", img, enc_cfg);
+  auto disps = depth_decoder(L, "depth", enc, H, W, DecoderConfig{{4, 4, 4, 4, 4}, false});
+  auto penc = resnet18_encoder(L, "pose_encoder", pairs, enc_cfg);
+  Value pose = pose_decoder(L, "pose", penc[4], 8);
+  std::vector<Value> terms, weights;
+  for (int s = 0; s < 4; ++s) {
+    weights.push_back(g.input("w" + std::to_string(s), g.shape(disps[s])));
+    terms.push_back(dot_loss(g, "dot" + std::to_string(s), disps[s], weights.back()));
+    g.keep(disps[s]);
+  }
+  weights.push_back(g.input("wp", g.shape(pose)));
+  terms.push_back(dot_loss(g, "dotp", pose, weights.back()));
+  g.keep(pose);
+  sum_terms(g, terms);
+  Executor ex(dev, g);
+  ps.load_from(f, false);
+
+  ex.tensor(img).upload(image.data);
+  // Pair b is (image b, image 1-b), as the generator builds it.
+  const size_t plane = static_cast<size_t>(3 * H * W);
+  std::vector<float> pv(2 * plane * B);
+  for (int64_t b = 0; b < B; ++b) {
+    std::copy_n(image.data.begin() + b * plane, plane, pv.begin() + 2 * b * plane);
+    std::copy_n(image.data.begin() + (B - 1 - b) * plane, plane, pv.begin() + (2 * b + 1) * plane);
+  }
+  ex.tensor(pairs).upload(pv);
+  for (int k = 0; k < 5; ++k) ex.tensor(weights[k]).upload(sin_weights(shape_numel(g.shape(weights[k])), k));
+  Recorder rec(dev);
+  ex.record(rec);
+  rec.run();
+
+  for (int s = 0; s < 4; ++s) {
+    const HostTensor& want = f.get("out.disp_" + std::to_string(s), g.shape(disps[s]));
+    EXPECT_CLOSE(ex.tensor(disps[s]).download(), to_double(want.data), 1e-4) << "disparity " << s;
+  }
+  EXPECT_CLOSE(ex.tensor(pose).download(), to_double(f.get("out.pose").data), 1e-4);
+  EXPECT_NEAR(ex.tensor(g.loss()).download()[0], f.get("out.loss").data[0], 1e-3);
+  int checked = 0;
+  for (auto& e : ps.entries()) {
+    if (e.trainable) {
+      const HostTensor& want = f.get("grad." + e.name, e.shape);
+      EXPECT_CLOSE(ps.grad(e.name).download(), to_double(want.data), 2e-3) << "gradient of " << e.name;
+    } else {
+      const HostTensor& want = f.get("after." + e.name, e.shape);
+      EXPECT_CLOSE(ps.value(e.name).download(), to_double(want.data), 1e-4) << e.name << " after the step";
+    }
+    ++checked;
+  }
+  EXPECT_GT(checked, 100);
+}
+
+// Smooth random images: a sum of a few sinusoids per channel, shifted per frame.
+static std::vector<float> pattern(int B, int H, int W, double shift, uint64_t seed) {
+  std::vector<float> v(static_cast<size_t>(B) * 3 * H * W);
+  auto r = random_floats(B * 3 * 6, seed, 0.5f, 2.0f);
+  for (int b = 0; b < B; ++b)
+    for (int c = 0; c < 3; ++c) {
+      const float* q = &r[(b * 3 + c) * 6];
+      for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x) {
+          const double u = x + shift;
+          v[((static_cast<size_t>(b) * 3 + c) * H + y) * W + x] = static_cast<float>(
+              0.5 + 0.2 * std::sin(q[0] * u * 0.3 + q[1]) * std::cos(q[2] * y * 0.25 + q[3]) + 0.1 * std::sin(q[4] * (u + y) * 0.2 + q[5]));
+        }
+    }
+  return v;
+}
+
+TEST_F(ModelTest, TrainingStepGradientsMatchFiniteDifferences) {
+  ModelConfig cfg = preset_config("tiny");
+  cfg.ba = getenv("FD_BA_OFF") ? BAMode::Off : BAMode::On;
+  // Sum over sources without auto-masking: the loss is then smooth in the parameters (the
+  // minimum and the identity mask switch between branches, which differences cannot follow).
+  cfg.photometric.reduce = ops::SourceReduce::Sum;
+  cfg.photometric.automask = false;
+  if (getenv("FD_SCALES")) cfg.scales = atoi(getenv("FD_SCALES"));
+  if (getenv("FD_NOSMOOTH")) cfg.smoothness_weight = 0;
+  const int B = cfg.batch, H = cfg.height, W = cfg.width, S = cfg.sources;
+  ParamStore ps;
+  TrainModel m(dev, ps, cfg);
+  StepInputs in;
+  in.target = pattern(B, H, W, 0.0, 1);
+  for (int s = 0; s < S; ++s) in.sources.push_back(pattern(B, H, W, s == 0 ? -1.5 : 1.5, 1));
+  auto norm = [](std::vector<float> v) {
+    for (auto& x : v) x = (x - kImageMean) / kImageStd;
+    return v;
+  };
+  const size_t plane = static_cast<size_t>(3) * H * W;
+  for (int b = 0; b < B; ++b) {
+    for (int f = 0; f <= (cfg.ba == BAMode::Off ? 0 : S); ++f) {
+      const auto& src = f == 0 ? in.target : in.sources[f - 1];
+      auto n = norm(std::vector<float>(src.begin() + b * plane, src.begin() + (b + 1) * plane));
+      in.frames.insert(in.frames.end(), n.begin(), n.end());
+    }
+    for (int s = 0; s < S; ++s) {
+      auto t = norm(std::vector<float>(in.target.begin() + b * plane, in.target.begin() + (b + 1) * plane));
+      auto u = norm(std::vector<float>(in.sources[s].begin() + b * plane, in.sources[s].begin() + (b + 1) * plane));
+      in.pairs.insert(in.pairs.end(), t.begin(), t.end());
+      in.pairs.insert(in.pairs.end(), u.begin(), u.end());
+    }
+    const float K[9] = {0.8f * W, 0, 0.5f * (W - 1), 0, 0.8f * W, 0.5f * (H - 1), 0, 0, 1};
+    in.K.insert(in.K.end(), K, K + 9);
+  }
+  // Away from the identity pose: there every sample sits on a pixel centre, where the warp's
+  // derivative is one-sided (spec) and central differences would straddle the kink.
+  ps.value("pose.pose_2.bias").upload(std::vector<float>{30, 10, -20, 2, -3, 1});
+  m.upload(in);
+  auto& ex = m.executor();
+  {
+    Recorder rec(dev, getenv("FD_ONE_SUBMIT") ? RecorderOptions{1000000, 1e30} : RecorderOptions{});
+    ex.record(rec);
+    rec.run();
+  }
+  const double L0 = ex.tensor(m.terms.back().second).download()[0];
+  ASSERT_TRUE(std::isfinite(L0));
+  auto loss_at = [&](const std::vector<float>& values) {
+    ps.values().upload(values);
+    Recorder rec(dev);
+    ex.record_forward(rec);
+    rec.run();
+    return static_cast<double>(ex.tensor(m.terms.back().second).download()[0]);
+  };
+  const std::vector<float> base = ps.values().download();
+  // The forward alone reproduces the step's loss (the differences below rely on it).
+  const double again = loss_at(base);
+  ASSERT_NEAR(again, L0, 1e-6 * std::abs(L0)) << "the forward is not repeatable";
+  int compared = 0;
+  for (const char* name : {"depth.dispconv_0.weight", "depth.upconv_1_1.conv.bias", "encoder.layer1.0.conv1.weight",
+                           "pose.pose_2.bias", "pose.pose_2.weight", "pose.squeeze.bias", "pose_encoder.conv1.weight", "fpn.merge_1.weight", "ba.level1.mlp", "ba.level3.mlp"}) {
+    if (cfg.ba == BAMode::Off && (std::string(name).rfind("ba.", 0) == 0 || std::string(name).rfind("fpn", 0) == 0)) continue;
+    const int idx = ps.find(name);
+    ASSERT_GE(idx, 0) << name;
+    const auto grad = ps.grad(idx).download();
+    size_t k = 0;
+    for (size_t i = 0; i < grad.size(); ++i)
+      if (std::abs(grad[i]) > std::abs(grad[k])) k = i;
+    const int64_t at = ps.entry(idx).offset + static_cast<int64_t>(k);
+    const double h = 1e-2 * std::max(1.0, std::abs(static_cast<double>(base[at])));
+    auto v = base;
+    v[at] = static_cast<float>(base[at] + h);
+    const double up = loss_at(v);
+    v[at] = static_cast<float>(base[at] - h);
+    const double down = loss_at(v);
+    const double fd = (up - down) / (2 * h);
+    EXPECT_NEAR(grad[k], fd, 0.08 * std::abs(fd) + 1e-6) << name << "[" << k << "]: analytic " << grad[k] << ", differences " << fd;
+    if (std::abs(fd) > 1e-6) ++compared;
+  }
+  ps.values().upload(base);
+  EXPECT_GE(compared, 5) << "too many parameters without gradient";
+}
+
+// The loss-side chain alone, piece by piece: disparity -> depth -> mean normalisation -> warp ->
+// photometric, and the smoothness term, each against finite differences.
+enum class Chain { Depth, Disp, DispNorm, DispNormUp, Smooth, All };
+
+static void check_chain(Device& dev, Chain chain) {
+  const int B = 2, S = 2, H = 24, W = 32;
+  ParamStore ps;
+  Graph g(ps);
+  Layers L(g, 0, true);
+  std::vector<float> dv(B * H * W);
+  for (size_t i = 0; i < dv.size(); ++i) dv[i] = 1.0f + 0.3f * std::sin(0.1f * i);
+  if (chain != Chain::Depth)
+    for (auto& d : dv) d = 0.1f + 0.05f * d;  // a sigmoid disparity
+  Value x = g.param("x", {B, 1, H, W}, dv);
+  Value pv = g.param("pv", {B * S, 6}, random_floats(B * S * 6, 3, -2, 2));
+  Value target = g.input("target", {B, 3, H, W}), K = g.input("K", {B, 3, 3});
+  std::vector<Value> src = {g.input("s0", {B, 3, H, W}), g.input("s1", {B, 3, H, W})};
+  Value depth = x;
+  if (chain == Chain::DispNormUp) {
+    Value small = L.resize("down", x, ops::Resample::Area, H / 2, W / 2);
+    depth = L.resize("up", small, ops::Resample::Bilinear, H, W);
+  }
+  if (chain != Chain::Depth) depth = disp_to_depth(g, "d2d", chain == Chain::DispNormUp ? depth : x, 0.1f, 100.0f);
+  if (chain == Chain::DispNorm || chain == Chain::DispNormUp || chain == Chain::All) depth = mean_norm(g, "norm", depth);
+  Value T = pose_vec(g, "pose_vec", pv, B, S);
+  std::vector<Value> terms;
+  if (chain != Chain::Smooth) {
+    std::vector<Warped> w;
+    for (int s = 0; s < S; ++s) w.push_back(warp(g, "warp" + std::to_string(s), src[s], depth, T, s, K));
+    ops::PhotometricLossOptions po;
+    terms.push_back(photometric_loss(g, "photo", target, w, src, po));
+  }
+  if (chain == Chain::Smooth || chain == Chain::All) terms.push_back(smoothness(g, "smooth", x, target, 0.1f));
+  total_loss(g, terms);
+  Executor ex(dev, g);
+  ex.tensor(target).upload(pattern(B, H, W, 0.0, 1));
+  ex.tensor(src[0]).upload(pattern(B, H, W, -1.5, 1));
+  ex.tensor(src[1]).upload(pattern(B, H, W, 1.5, 1));
+  std::vector<float> kv;
+  for (int b = 0; b < B; ++b) kv.insert(kv.end(), {0.8f * W, 0, 0.5f * (W - 1), 0, 0.8f * W, 0.5f * (H - 1), 0, 0, 1});
+  ex.tensor(K).upload(kv);
+  Recorder rec(dev);
+  ex.record(rec);
+  rec.run();
+  const auto base = ps.values().download();
+  auto loss_at = [&](const std::vector<float>& v) {
+    ps.values().upload(v);
+    Recorder r(dev);
+    ex.record_forward(r);
+    r.run();
+    return static_cast<double>(ex.tensor(g.loss()).download()[0]);
+  };
+  for (const char* name : {"x", "pv"}) {
+    if (chain == Chain::Smooth && std::string(name) == "pv") continue;
+    const int idx = ps.find(name);
+    const auto grad = ps.grad(idx).download();
+    size_t k = 0;
+    for (size_t i = 0; i < grad.size(); ++i)
+      if (std::abs(grad[i]) > std::abs(grad[k])) k = i;
+    const int64_t at = ps.entry(idx).offset + static_cast<int64_t>(k);
+    const double h = std::string(name) == "x" ? 1e-3 : 1e-2;
+    auto v = base;
+    v[at] = static_cast<float>(base[at] + h);
+    const double up = loss_at(v);
+    v[at] = static_cast<float>(base[at] - h);
+    const double fd = (up - loss_at(v)) / (2 * h);
+    EXPECT_NEAR(grad[k], fd, 0.05 * std::abs(fd) + 1e-6) << name << "[" << k << "] in chain " << static_cast<int>(chain);
+  }
+}
+
+TEST_F(ModelTest, LossChainGradients) {
+  for (Chain c : {Chain::Depth, Chain::Disp, Chain::DispNorm, Chain::DispNormUp, Chain::Smooth, Chain::All}) check_chain(dev, c);
+}
