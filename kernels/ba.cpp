@@ -11,7 +11,7 @@ namespace vkdba::ops {
 struct BALevelOp::Push {
   uint32_t H, W, C, G;
   float sx, sy, z_min, eps, tau, lambda_min, mu;
-  uint32_t flags, k, iters, B;
+  uint32_t flags, k, iters, B, b0;
 };
 
 static void expect_numel(const char* what, const Tensor& t, int64_t n, const std::string& want) {
@@ -64,18 +64,40 @@ BALevelOp::Push BALevelOp::push(int k) const {
   return p;
 }
 
+// Batch chunks whose interleaved feature texture fits one storage binding (the texture is 4
+// floats per feature value; at the paper's sizes the whole batch does not fit 128 MiB).
+static std::vector<std::pair<int, int>> batch_chunks(const Device& dev, int B, int64_t per_batch_bytes) {
+  const uint64_t lim = std::min<uint64_t>(dev.info().max_storage_range, 16 * dev.info().max_texel_elements);
+  const int per = static_cast<int>(std::max<uint64_t>(1, lim / static_cast<uint64_t>(per_batch_bytes)));
+  if (static_cast<uint64_t>(per_batch_bytes) > lim)
+    fail("BA layer: one batch element's feature maps need ", per_batch_bytes, " bytes of interleaved texture, over the device's ",
+         lim, "-byte binding limit");
+  std::vector<std::pair<int, int>> r;
+  for (int b = 0; b < B; b += per) r.push_back({b, std::min(per, B - b)});
+  if (r.size() > 1 && (per_batch_bytes / 4) % 16 != 0)
+    fail("BA layer: splitting the batch needs per-batch views 64-byte aligned; S*C*H*W = ", per_batch_bytes / 16,
+         " is not a multiple of 4");
+  return r;
+}
+
 static std::string shape_label(int B, int S, int C, int H, int W) {
   return std::to_string(B) + "x" + std::to_string(S) + "x" + std::to_string(C) + "x" + std::to_string(H) + "x" +
          std::to_string(W);
 }
 
 void BALevelOp::accumulate(Recorder& rec, const Tensor& d, const Tensor& T, const Tensor& tot, const Tensor& lam,
-                           int k, bool mlp) {
+                           int k, bool mlp, bool reduce) {
   const double pairs = static_cast<double>(B) * S * H * W, cp = pairs * C;
   const std::string lbl = shape_label(B, S, C, H, W);
-  rec.dispatch("ba_accum", {texel4(fg_), texel(ft_), in(K_), in(d), in(T), out(pix_), out(part_)}, push(k),
-               {G_, static_cast<uint32_t>(B), 1}, {static_cast<uint32_t>(S), static_cast<uint32_t>(C)},
-               {cp * 110, cp * 20 + pix_.bytes() + part_.bytes(), lbl});
+  const int64_t per = static_cast<int64_t>(S) * C * H * W * 4;
+  for (auto [b0, nb] : batch_chunks(dev_, B, per * 4)) {
+    Push pu = push(k);
+    pu.b0 = b0;
+    rec.dispatch("ba_accum", {texel4(fg_.view(b0 * per, {nb * per})), texel(ft_), in(K_), in(d), in(T), out(pix_), out(part_)},
+                 pu, {G_, static_cast<uint32_t>(nb), 1}, {static_cast<uint32_t>(S), static_cast<uint32_t>(C)},
+                 {cp * 110 * nb / B, (cp * 20 + pix_.bytes() + part_.bytes()) * nb / B, lbl});
+  }
+  if (!reduce) return;
   if (!mlp) {
     rec.dispatch("ba_reduce", {in(part_), in(mlp_), out(tot), out(lam)}, push(k), {static_cast<uint32_t>(B), 1, 1},
                  {static_cast<uint32_t>(S), static_cast<uint32_t>(C), 0u}, {0, part_.bytes() * 1.0, lbl});
@@ -103,15 +125,18 @@ void BALevelOp::forward(Recorder& rec, const Tensor& ft, const Tensor& fs, const
   ft_ = ft, fs_ = fs, K_ = K, mlp_ = mlp, sx_ = sx, sy_ = sy;
   const std::string lbl = shape_label(B, S, C, H, W);
   if (!fg_.defined()) fg_ = make_tensor(dev_, {B, S, C, N, 4}, "ba.fg");
-  struct { uint32_t n, H, W; } pp{static_cast<uint32_t>(fs.numel()), static_cast<uint32_t>(H), static_cast<uint32_t>(W)};
-  rec.dispatch("ba_prep", {texel(fs), out(fg_)}, pp, groups_1d(dev_, fs.numel(), 256), {},
-               {4.0 * fs.numel(), 20.0 * fs.numel(), lbl});
+  const int64_t per = static_cast<int64_t>(S) * C * N;
+  for (auto [b0, nb] : batch_chunks(dev_, B, per * 16)) {
+    struct { uint32_t n, H, W; } pp{static_cast<uint32_t>(nb * per), static_cast<uint32_t>(H), static_cast<uint32_t>(W)};
+    rec.dispatch("ba_prep", {texel(fs.view(b0 * per, {nb * per})), out(fg_.view(4 * b0 * per, {4 * nb * per}))}, pp,
+                 groups_1d(dev_, nb * per, 256), {}, {4.0 * nb * per, 20.0 * nb * per, lbl});
+  }
   copy(rec, d_init, d_[0]);
   copy(rec, T_init, T_[0]);
   const uint32_t Bu = static_cast<uint32_t>(B);
   const double pix = static_cast<double>(B) * N;
   for (int k = 0; k < opts.iterations; ++k) {
-    accumulate(rec, d_[k], T_[k], tot_[k], lambda_, k, true);
+    accumulate(rec, d_[k], T_[k], tot_[k], lambda_, k, true, true);
     rec.dispatch("ba_schur", {in(pix_), in(d_[k]), in(d_[0]), in(tot_[k]), in(lambda_), out(part2_)}, push(k),
                  {G_, Bu, 1}, spec_, {pix * 3.0 * K2_, pix_.bytes() + part2_.bytes() * 1.0, lbl});
     rec.dispatch("ba_solve",
@@ -122,7 +147,7 @@ void BALevelOp::forward(Recorder& rec, const Tensor& ft, const Tensor& fs, const
                  {G_, Bu, 1}, spec_, {pix * 2.0 * (n_ + 6), pix_.bytes() + 12.0 * pix, lbl});
   }
   // The final state's cost, for diagnostics (cost(iterations)).
-  accumulate(rec, d_[opts.iterations], T_[opts.iterations], tot_[opts.iterations], lambda_, 0, false);
+  accumulate(rec, d_[opts.iterations], T_[opts.iterations], tot_[opts.iterations], lambda_, 0, false, true);
   copy(rec, d_[opts.iterations], d_out);
   copy(rec, T_[opts.iterations], T_out);
 }
@@ -172,6 +197,8 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
   Tensor glamH = make_tensor(dev_, {B}, "ba.glamH"), gm = make_tensor(dev_, {B, C}, "ba.gm");
   Tensor ghbar = make_tensor(dev_, {B}, "ba.ghbar");
   Tensor gfg = make_tensor(dev_, {B, S, C, N, 3}, "ba.gfg");
+  const int64_t per = static_cast<int64_t>(S) * C * N;
+  const auto chunks = batch_chunks(dev_, B, per * 16);
   copy(rec, gd_out, gd[0]);
   copy(rec, gT_out, gT[0]);
   int cur = 0;
@@ -187,9 +214,7 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
       cur = nx;
       continue;
     }
-    rec.dispatch("ba_accum", {texel4(fg_), texel(ft_), in(K_), in(d_[k]), in(T_[k]), out(pix_), out(part_)}, push(k),
-                 {G_, Bu, 1}, {static_cast<uint32_t>(S), static_cast<uint32_t>(C)},
-                 {cp * 110, cp * 20 + pix_.bytes() + part_.bytes(), lbl});
+    accumulate(rec, d_[k], T_[k], tot_[k], lambda_, k, false, /*reduce=*/false);
     rec.dispatch("ba_bwd_step",
                  {in(pix_), in(d_[k]), in(d_[0]), in(tot_[k]), in(lambda_), in(dxi_[k]), in(gd[cur]), out(gd[nx]),
                   out(gdd), out(part3)},
@@ -205,10 +230,15 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
     rec.dispatch("ba_bwd_mlp",
                  {in(part3), in(glamH), in(tot_[k]), in(mlp_), inout(g_mlp), out(gm), out(ghbar)}, push(k), {1, 1, 1},
                  spec_, {B * 6.0 * (128.0 * C + 128 * 128), 3.0 * mlp_.bytes() * B, lbl});
-    rec.dispatch("ba_bwd_accum",
-                 {texel4(fg_), texel(ft_), in(K_), in(d_[k]), in(T_[k]), in(gpix), in(y), in(gM), in(lambda_), in(gm),
-                  in(ghbar), inout(gd[nx]), inout(g_ft), inout(gfg), out(part3)},
-                 push(k), {G_, Bu, 1}, spec_, {cp * 250, cp * 80 + gpix.bytes(), lbl});
+    for (auto [b0, nb] : chunks) {
+      Push pu = push(k);
+      pu.b0 = b0;
+      rec.dispatch("ba_bwd_accum",
+                   {texel4(fg_.view(4 * b0 * per, {4 * nb * per})), texel(ft_), in(K_), in(d_[k]), in(T_[k]), in(gpix),
+                    in(y), in(gM), in(lambda_), in(gm), in(ghbar), inout(gd[nx]), inout(g_ft),
+                    inout(gfg.view(3 * b0 * per, {3 * nb * per})), out(part3)},
+                   pu, {G_, static_cast<uint32_t>(nb), 1}, spec_, {cp * 250 * nb / B, (cp * 80 + gpix.bytes()) * nb / B, lbl});
+    }
     rec.dispatch("ba_bwd_pose", {in(part3), inout(gT[nx])}, push(k), {Bu, 1, 1}, spec_,
                  {B * 12.0 * S * G_, part3.bytes() * 1.0, lbl});
     cur = nx;
@@ -216,9 +246,11 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
   axpby(rec, 1.0f, gd[cur], 1.0f, g_d_init, g_d_init);
   axpby(rec, 1.0f, gd0, 1.0f, g_d_init, g_d_init);
   axpby(rec, 1.0f, gT[cur], 1.0f, g_T_init, g_T_init);
-  struct { uint32_t n, H, W; } pp{static_cast<uint32_t>(fs_.numel()), static_cast<uint32_t>(H), static_cast<uint32_t>(W)};
-  rec.dispatch("ba_bwd_fg", {in(gfg), inout(g_fs)}, pp, groups_1d(dev_, fs_.numel(), 256), {},
-               {8.0 * fs_.numel(), 28.0 * fs_.numel(), lbl});
+  for (auto [b0, nb] : chunks) {
+    struct { uint32_t n, H, W; } pp{static_cast<uint32_t>(nb * per), static_cast<uint32_t>(H), static_cast<uint32_t>(W)};
+    rec.dispatch("ba_bwd_fg", {in(gfg.view(3 * b0 * per, {3 * nb * per})), inout(g_fs.view(b0 * per, {nb * per}))}, pp,
+                 groups_1d(dev_, nb * per, 256), {}, {8.0 * nb * per, 28.0 * nb * per, lbl});
+  }
 }
 
 // ---- the multi-level driver

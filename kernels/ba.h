@@ -43,7 +43,7 @@ class BALevelOp {
   struct Push;
   Push push(int k) const;
   void accumulate(Recorder& rec, const Tensor& d, const Tensor& T, const Tensor& tot, const Tensor& lam, int k,
-                  bool mlp);
+                  bool mlp, bool reduce);
   Device& dev_;
   uint32_t G_ = 0, K1_ = 0, K2_ = 0, n_ = 0;
   std::vector<uint32_t> spec_;

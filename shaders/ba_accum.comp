@@ -24,7 +24,7 @@ const uint KS = 27u * S + CMAX + 3u;  // shared row per subgroup
 shared float sh[16 * KS];              // 64 invocations, subgroups of >= 4
 
 void main() {
-  const uint b = gl_WorkGroupID.y, g = gl_WorkGroupID.x, lid = gl_LocalInvocationID.x;
+  const uint bl = gl_WorkGroupID.y, b = bl + p.b0, g = gl_WorkGroupID.x, lid = gl_LocalInvocationID.x;
   const uint N = p.H * p.W, pxl = g * 64u + lid;
   const bool live = pxl < N;
   const uint pp = live ? pxl : 0u;
@@ -47,7 +47,7 @@ void main() {
     // lavapipe would keep in scratch memory.
     mat3 Htt = mat3(0.0), Htr = mat3(0.0), Hrr = mat3(0.0);
     vec3 gt = vec3(0.0), gr = vec3(0.0), wt = vec3(0.0), wr = vec3(0.0);
-    const int base = int((b * S + s) * p.C * N);
+    const int base = int((bl * S + s) * p.C * N);  // fg is a view from batch b0
     for (uint c = 0; c < p.C; ++c) {
       vec3 val, du, dv;
       ba_sample(fg, base + int(c * N), int(p.W), G, val, du, dv);

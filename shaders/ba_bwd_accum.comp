@@ -54,7 +54,7 @@ void scatter(uint base, BAGeo G, uint W, vec3 gv) {
 }
 
 void main() {
-  const uint b = gl_WorkGroupID.y, g = gl_WorkGroupID.x, lid = gl_LocalInvocationID.x;
+  const uint bl = gl_WorkGroupID.y, b = bl + p.b0, g = gl_WorkGroupID.x, lid = gl_LocalInvocationID.x;
   const uint N = p.H * p.W, pxl = g * 64u + lid;
   const bool live = pxl < N;
   const bool stopj = (p.flags & 2u) != 0u;
@@ -87,7 +87,7 @@ void main() {
       const vec3 ggt = -vec3(yv[yo], yv[yo + 1], yv[yo + 2]), ggr = -vec3(yv[yo + 3], yv[yo + 4], yv[yo + 5]);
       const vec3 gwt = vec3(gpix[wo], gpix[wo + 1], gpix[wo + 2]), gwr = vec3(gpix[wo + 3], gpix[wo + 4], gpix[wo + 5]);
       const mat3 Bt = transpose(Bm);
-      const uint base = (b * S + s) * p.C * N;
+      const uint base = (bl * S + s) * p.C * N;  // fg and gfg are views from batch b0
       for (uint c = 0; c < p.C; ++c) {
         vec3 val, du, dv;
         ba_sample(fg, int(base + c * N), int(p.W), G, val, du, dv);

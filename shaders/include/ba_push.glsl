@@ -8,6 +8,7 @@ layout(push_constant) uniform BAP {
   uint flags;              // 1: bounded step, 2: stop-gradient through J
   uint k, iters;           // this step, steps per level (lambda is [B, iters])
   uint B;
+  uint b0;                 // first batch element of this dispatch (fg / gfg views start there)
 } p;
 // Offsets into the per-batch totals of the accumulation pass: for each source 21 entries of the
 // upper triangle of H_ss then 6 of g_s; then C sums of |r|; then count, sum of h_p, cost.
