@@ -98,6 +98,12 @@ void check_list(const char* op, const char* what, const std::vector<Tensor>& v, 
 
 }  // namespace
 
+int64_t photometric_plane_stride(int64_t n) { return plane_stride(n); }
+
+const Tensor& photometric_reproj_maps(Recorder& rec, PhotometricLossState& st, int64_t S, int64_t n) {
+  return ensure(rec, st.reproj, {S, plane_stride(n)}, "photometric.reproj");
+}
+
 void photometric_loss_forward(Recorder& rec, const Tensor& target, const std::vector<Tensor>& warped,
                               const std::vector<Tensor>& masks, const std::vector<Tensor>& sources,
                               const PhotometricLossOptions& opts, const Tensor& out, PhotometricLossState& st) {
@@ -107,11 +113,25 @@ void photometric_loss_forward(Recorder& rec, const Tensor& target, const std::ve
   if (target.rank() != 4) fail(op, ": target ", target.describe(), " must be [B,C,H,W]");
   const int64_t B = target.dim(0), H = target.dim(2), W = target.dim(3), n = B * H * W;
   check_list(op, "warped", warped, S, target.shape);
-  if (out.numel() < 1) fail(op, ": output ", out.describe(), " is empty");
   const int64_t stride = plane_stride(n);
-  ensure(rec, st.reproj, {int64_t(S), stride}, "photometric.reproj");
+  photometric_reproj_maps(rec, st, int64_t(S), n);
   for (size_t s = 0; s < S; ++s)
     photometric_map_forward(rec, warped[s], target, st.reproj.view(s * stride, {B, 1, H, W}), opts.alpha);
+  photometric_loss_from_maps(rec, target, int64_t(S), masks, sources, opts, out, st);
+}
+
+void photometric_loss_from_maps(Recorder& rec, const Tensor& target, int64_t S_, const std::vector<Tensor>& masks,
+                                const std::vector<Tensor>& sources, const PhotometricLossOptions& opts,
+                                const Tensor& out, PhotometricLossState& st) {
+  const char* op = "photometric_loss_forward";
+  const size_t S = size_t(S_);
+  if (S < 1 || S > 4) fail(op, ": needs 1 to 4 views, got ", S);
+  if (target.rank() != 4) fail(op, ": target ", target.describe(), " must be [B,C,H,W]");
+  const int64_t B = target.dim(0), H = target.dim(2), W = target.dim(3), n = B * H * W;
+  if (out.numel() < 1) fail(op, ": output ", out.describe(), " is empty");
+  const int64_t stride = plane_stride(n);
+  if (!st.reproj.defined() || st.reproj.shape != Shape{int64_t(S), stride})
+    fail(op, ": state.reproj ", st.reproj.describe(), " should hold ", S, " maps of ", n, " pixels");
   if (opts.automask) {
     check_list(op, "sources", sources, S, target.shape);
     ensure(rec, st.identity, {int64_t(S), stride}, "photometric.identity");
@@ -154,14 +174,25 @@ void photometric_loss_backward(Recorder& rec, const Tensor& target, const std::v
                                const std::vector<Tensor>& gwarped, Arena* arena) {
   const char* op = "photometric_loss_backward";
   const size_t S = warped.size();
-  if (!st.reproj.defined() || st.reproj.dim(0) != int64_t(S)) fail(op, ": state does not come from a forward with ", S, " views");
   const int64_t B = target.dim(0), H = target.dim(2), W = target.dim(3), n = B * H * W;
   check_list(op, "warped", warped, S, target.shape);
   check_list(op, "gwarped", gwarped, S, target.shape);
+  const int64_t stride = plane_stride(n);
+  Tensor gmap = temp(rec, arena, {int64_t(S), stride}, "photometric.gmap");
+  photometric_loss_map_gradients(rec, target, int64_t(S), opts, st, gmap);
+  for (size_t s = 0; s < S; ++s)
+    photometric_map_backward(rec, warped[s], target, gmap.view(s * stride, {B, 1, H, W}), gwarped[s], opts.alpha, arena);
+}
+
+void photometric_loss_map_gradients(Recorder& rec, const Tensor& target, int64_t S, const PhotometricLossOptions& opts,
+                                    const PhotometricLossState& st, const Tensor& gmap) {
+  const char* op = "photometric_loss_backward";
+  if (!st.reproj.defined() || st.reproj.dim(0) != S) fail(op, ": state does not come from a forward with ", S, " views");
+  const int64_t B = target.dim(0), H = target.dim(2), W = target.dim(3), n = B * H * W;
   if (opts.automask && !st.identity.defined()) fail(op, ": automask needs the identity maps of forward");
   if (opts.use_valid_mask && !st.masks.defined()) fail(op, ": the valid mask needs the masks of forward");
   const int64_t stride = plane_stride(n);
-  Tensor gmap = temp(rec, arena, {int64_t(S), stride}, "photometric.gmap");
+  if (gmap.numel() < S * stride) fail(op, ": map gradient ", gmap.describe(), " should hold ", S, " planes of ", stride);
   CombinePush p{uint32_t(n), uint32_t(stride), uint32_t(st.mask_stride), opts.identity_noise, opts.noise_seed,
                 opts.weight};
   const Tensor& id = opts.automask ? st.identity : st.reproj;
@@ -171,8 +202,6 @@ void photometric_loss_backward(Recorder& rec, const Tensor& target, const std::v
                {uint32_t(S), opts.reduce == SourceReduce::Sum ? 0u : 1u, opts.automask ? 1u : 0u,
                 opts.use_valid_mask ? 1u : 0u},
                {double(n) * S * 4, double(n) * S * 16, shape_text(st.reproj.shape)});
-  for (size_t s = 0; s < S; ++s)
-    photometric_map_backward(rec, warped[s], target, gmap.view(s * stride, {B, 1, H, W}), gwarped[s], opts.alpha, arena);
 }
 
 }  // namespace vkdba::ops

@@ -58,6 +58,20 @@ void photometric_loss_backward(Recorder& rec, const Tensor& target, const std::v
                                const PhotometricLossOptions& opts, const PhotometricLossState& state,
                                const std::vector<Tensor>& gwarped, Arena* arena = nullptr);
 
+// For producers that write the per-source maps themselves (kernels/warp_photometric, which
+// fuses the warp into the map): the planes of state.reproj are photometric_plane_stride(n)
+// elements apart (n = B*H*W). photometric_reproj_maps sizes state.reproj for S maps;
+// photometric_loss_from_maps is photometric_loss_forward after its map passes (identity maps,
+// masks, combine, finalize); photometric_loss_map_gradients is photometric_loss_backward
+// before its map backward: gmap [S, stride] = dL/dreproj_s (overwritten).
+int64_t photometric_plane_stride(int64_t n);
+const Tensor& photometric_reproj_maps(Recorder& rec, PhotometricLossState& state, int64_t S, int64_t n);
+void photometric_loss_from_maps(Recorder& rec, const Tensor& target, int64_t S, const std::vector<Tensor>& masks,
+                                const std::vector<Tensor>& sources, const PhotometricLossOptions& opts,
+                                const Tensor& out, PhotometricLossState& state);
+void photometric_loss_map_gradients(Recorder& rec, const Tensor& target, int64_t S, const PhotometricLossOptions& opts,
+                                    const PhotometricLossState& state, const Tensor& gmap);
+
 // Internal, shared with kernels/smoothness: sums partials [groups, cols] and writes
 // out[0] (=/+=) weight * sum_k num_k / max(den_k, 1) (dens from the data or fixed_den).
 void loss_finalize(Recorder& rec, const Tensor& partials, int64_t groups, int cols, int slots,
