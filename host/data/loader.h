@@ -1,0 +1,67 @@
+#pragma once
+// The training loader: snippets of consecutive frames from KITTI raw (or Cityscapes) videos,
+// resized to the network input with intrinsics scaled, augmented, decoded on a pool of threads
+// that prepares batches ahead. The order and the augmentation of an epoch depend only on
+// (seed, epoch), never on thread timing.
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace vkdba::data {
+
+struct LoaderConfig {
+  std::string root;            // dataset root (KITTI raw layout)
+  std::string split_file;      // list of "date/drive frame side" lines; frames are snippet centres
+  int height = 64, width = 192;  // network input size
+  int batch = 4;
+  int snippet = 3;             // frames per snippet (target is the middle one)
+  bool augment = true;
+  bool filter_static = true;
+  double static_flow_px = 1.0;  // mean flow (pixels of the source images) below which a frame is static
+  uint64_t seed = 0;
+  int threads = 2;             // decoding/augmentation pool
+  int prefetch = 2;            // batches prepared ahead
+  // "kitti_raw" (default) or "cityscapes": then root holds leftImg8bit_sequence/ and camera/,
+  // split_file may be empty (every frame of cityscapes_split with neighbours is a centre) and
+  // the bottom quarter (the hood) is cropped before resizing.
+  std::string format = "kitti_raw";
+  std::string cityscapes_split = "train";
+  // Optional folder for the static-filter results (one small file per video, keyed by the
+  // settings and the frames' names, sizes and times), so later runs skip the optical flow.
+  std::string cache_dir;
+};
+
+struct Batch {
+  int B = 0, S = 0, H = 0, W = 0;   // S = frames per snippet
+  std::vector<float> images;        // [B, S, 3, H, W] in [0,1], unaugmented (for the loss); flipped with the snippet
+  std::vector<float> images_aug;    // [B, S, 3, H, W] augmented (for the networks)
+  std::vector<float> K;             // [B, 3, 3] row-major intrinsics at H x W (after flip)
+  std::vector<std::string> ids;     // "date/drive frame side" of each target
+};
+
+class Loader {
+ public:
+  explicit Loader(const LoaderConfig&);
+  ~Loader();
+  Loader(const Loader&) = delete;
+  Loader& operator=(const Loader&) = delete;
+
+  size_t size() const;                 // snippets in the split after filtering
+  size_t batches_per_epoch() const;    // size()/batch, last partial batch dropped
+  void start_epoch(int epoch);         // shuffled pass, deterministic for (seed, epoch)
+  bool next(Batch& out);               // false at the end of the epoch (starts epoch 0 if none)
+
+  // Target ids of the snippets in dataset order, and how many split entries were dropped as
+  // static or for lack of neighbours.
+  const std::vector<std::string>& sample_ids() const;
+  size_t dropped_static() const;
+  size_t dropped_edge() const;
+
+  struct Impl;
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace vkdba::data
