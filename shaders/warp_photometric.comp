@@ -236,31 +236,39 @@ void main() {
           ny[d] += refl(y + d - 1 + e, H) == y ? 1 : 0;
         }
       }
-      float gu = 0.0, gv = 0.0;
+      // Own values and bilinear slopes per channel, then one pass over the 3x3 windows (gmap
+      // read once per window, not per channel).
+      vec4 yq = vec4(0.0), xq = vec4(0.0), du = vec4(0.0), dv = vec4(0.0), acc = vec4(0.0);
       for (uint c = 0; c < CH; ++c) {
         const uint plane = (b * CH + c) * HW;
         float i00 = tap(plane, sm.x0, sm.y0, W, H), i01 = tap(plane, sm.x0 + 1, sm.y0, W, H);
         float i10 = tap(plane, sm.x0, sm.y0 + 1, W, H), i11 = tap(plane, sm.x0 + 1, sm.y0 + 1, W, H);
-        const float yq = mix(mix(i00, i01, sm.ax), mix(i10, i11, sm.ax), sm.ay);
-        const float xq = texelFetch(target, int(plane + pix)).r;
-        float acc = 0.0;
-        for (int dy = 0; dy < 3; ++dy) {
-          const int py = y + dy - 1;
-          if (py < 0 || py >= H) continue;
-          for (int dx = 0; dx < 3; ++dx) {
-            const int px = x + dx - 1;
-            if (px < 0 || px >= W) continue;
-            const int i = int(plane) + py * W + px;
-            const float gp = texelFetch(gmap, int(b * HW) + py * W + px).r;
-            const float P_ = texelFetch(coef, i).r, Q_ = texelFetch(coef, int(n) + i).r,
-                        R_ = texelFetch(coef, int(2 * n) + i).r;
-            acc += float(nx[dx] * ny[dy]) * gp * (P_ + Q_ * yq + R_ * xq);
+        yq[c] = mix(mix(i00, i01, sm.ax), mix(i10, i11, sm.ax), sm.ay);
+        du[c] = mix(i01 - i00, i11 - i10, sm.ay);
+        dv[c] = mix(i10 - i00, i11 - i01, sm.ax);
+        xq[c] = texelFetch(target, int(plane + pix)).r;
+      }
+      for (int dy = 0; dy < 3; ++dy) {
+        const int py = y + dy - 1;
+        if (py < 0 || py >= H) continue;
+        for (int dx = 0; dx < 3; ++dx) {
+          const int px = x + dx - 1;
+          if (px < 0 || px >= W) continue;
+          const float wgt = float(nx[dx] * ny[dy]) * texelFetch(gmap, int(b * HW) + py * W + px).r;
+          for (uint c = 0; c < CH; ++c) {
+            const int i = int((b * CH + c) * HW) + py * W + px;
+            acc[c] += wgt * (texelFetch(coef, i).r + texelFetch(coef, int(n) + i).r * yq[c] +
+                             texelFetch(coef, int(2 * n) + i).r * xq[c]);
           }
         }
-        const float diff = yq - xq;
-        const float go = acc / 9.0 + (1.0 - p.alpha) / float(CH) * gq * (diff > 0.0 ? 1.0 : (diff < 0.0 ? -1.0 : 0.0));
-        gu += go * mix(i01 - i00, i11 - i10, sm.ay);
-        gv += go * mix(i10 - i00, i11 - i01, sm.ax);
+      }
+      float gu = 0.0, gv = 0.0;
+      for (uint c = 0; c < CH; ++c) {
+        const uint plane = (b * CH + c) * HW;
+        const float diff = yq[c] - xq[c];
+        const float go = acc[c] / 9.0 + (1.0 - p.alpha) / float(CH) * gq * (diff > 0.0 ? 1.0 : (diff < 0.0 ? -1.0 : 0.0));
+        gu += go * du[c];
+        gv += go * dv[c];
         if (WANT_SRC != 0 && go != 0.0) {
           for (int k = 0; k < 4; ++k) {
             int xx = sm.x0 + (k & 1), yy = sm.y0 + (k >> 1);

@@ -3,9 +3,12 @@
 // with auto-masking and the per-pixel minimum, Monodepth2-style) + edge-aware smoothness at each
 // scale, batch 4. Gradients reach the depth at every scale, the disparity at every scale and
 // the poses. tools/bench_loss_torch.py is the same computation in PyTorch.
-//   bench_loss [--size 192x640] [--batch 4] [--reps 7] [--cpu-time] [--profile]
+//   bench_loss [--size 192x640] [--batch 4] [--reps 7] [--cpu-time] [--profile] [--fused | --compare] [--run N]
 // Figures: median over reps after one warm-up (pipelines compiled). --cpu-time reports process
 // CPU time / 2 (for a machine shared with others); --profile prints per-kernel device times.
+// --fused times the fused warp + photometric kernels (kernels/warp_photometric) instead of
+// warp_forward + photometric_loss_forward; --compare times both, alternating rep by rep in one
+// process; --run sets the fused forward's pixels per invocation (0: by device).
 #include <sys/resource.h>
 
 #include <algorithm>
@@ -21,6 +24,7 @@
 #include "kernels/se3.h"
 #include "kernels/smoothness.h"
 #include "kernels/warp.h"
+#include "kernels/warp_photometric.h"
 
 using namespace vkdba;
 
@@ -53,6 +57,7 @@ struct Setup {
   std::vector<Tensor> masks;                                        // [scale] packed [S, stride]
   Tensor depth_full, gdepth_full;
   std::vector<ops::PhotometricLossState> pstate;
+  std::vector<ops::WarpPhotometricLossState> fstate;
   std::vector<ops::SmoothnessState> sstate;
 };
 
@@ -94,12 +99,14 @@ Setup make_setup(Device& dev, int B, int H, int W) {
     s.masks.push_back(make_tensor(dev, {kSources, stride}, "masks"));
   }
   s.pstate.resize(kScales);
+  s.fstate.resize(kScales);
   s.sstate.resize(kScales);
   return s;
 }
 
 // One training step's loss, forward and backward, recorded into rec.
-void record_step(Recorder& rec, Setup& s, Arena& arena) {
+void record_step(Recorder& rec, Setup& s, Arena& arena, bool fused, int run) {
+  const ops::WarpPhotometricParams fp{{}, 0.85f, run};
   const int64_t n = int64_t(s.B) * s.H * s.W, stride = (n + 63) / 64 * 64;
   ops::PhotometricLossOptions po;
   po.reduce = ops::SourceReduce::Min;
@@ -115,12 +122,18 @@ void record_step(Recorder& rec, Setup& s, Arena& arena) {
       ops::upsample_bilinear_forward(rec, s.depth[i], d);
     }
     depth_at[i] = d;
+    po.accumulate = i > 0;
+    if (fused) {
+      ops::warp_photometric_loss_forward(rec, s.target, s.sources, d, s.pose, s.K, fp, po, s.loss, s.fstate[i]);
+      ops::smoothness_forward(rec, s.disp[i], s.image[i], ops::smoothness_weight(i, 1e-3f) / kScales, s.loss, true,
+                              s.sstate[i]);
+      continue;
+    }
     std::vector<Tensor> masks;
     for (int j = 0; j < kSources; ++j) {
       masks.push_back(s.masks[i].view(j * stride, {s.B, 1, s.H, s.W}));
       ops::warp_forward(rec, s.sources[j], d, s.pose, j, s.K, s.warped[i][j], masks[j]);
     }
-    po.accumulate = i > 0;
     ops::photometric_loss_forward(rec, s.target, s.warped[i], masks, s.sources, po, s.loss, s.pstate[i]);
     ops::smoothness_forward(rec, s.disp[i], s.image[i], ops::smoothness_weight(i, 1e-3f) / kScales, s.loss, true,
                             s.sstate[i]);
@@ -128,19 +141,26 @@ void record_step(Recorder& rec, Setup& s, Arena& arena) {
   // Backward: gradients zeroed once, then accumulated.
   rec.fill_zero(s.gpose);
   for (int i = 0; i < kScales; ++i) {
-    for (auto& g : s.gwarped[i]) rec.fill_zero(g);
+    if (!fused)
+      for (auto& g : s.gwarped[i]) rec.fill_zero(g);
     rec.fill_zero(s.gdepth[i]);
     rec.fill_zero(s.gdisp[i]);
   }
   for (int i = 0; i < kScales; ++i) {
-    ops::photometric_loss_backward(rec, s.target, s.warped[i], po, s.pstate[i], s.gwarped[i], &arena);
     Tensor gd = s.gdepth[i];
     if (i > 0) {
       gd = arena.alloc({s.B, 1, s.H, s.W}, "gdepth_up");
       rec.fill_zero(gd);
     }
-    for (int j = 0; j < kSources; ++j)
-      ops::warp_backward(rec, s.sources[j], depth_at[i], s.pose, j, s.K, s.gwarped[i][j], {}, gd, s.gpose, {}, &arena);
+    if (fused) {
+      ops::warp_photometric_loss_backward(rec, s.target, s.sources, depth_at[i], s.pose, s.K, fp, po, s.fstate[i], {},
+                                          gd, s.gpose, &arena);
+    } else {
+      ops::photometric_loss_backward(rec, s.target, s.warped[i], po, s.pstate[i], s.gwarped[i], &arena);
+      for (int j = 0; j < kSources; ++j)
+        ops::warp_backward(rec, s.sources[j], depth_at[i], s.pose, j, s.K, s.gwarped[i][j], {}, gd, s.gpose, {},
+                           &arena);
+    }
     if (i > 0) ops::upsample_bilinear_backward(rec, gd, s.gdepth[i]);
     ops::smoothness_backward(rec, s.disp[i], s.image[i], ops::smoothness_weight(i, 1e-3f) / kScales, s.sstate[i],
                              s.gdisp[i], &arena);
@@ -150,17 +170,23 @@ void record_step(Recorder& rec, Setup& s, Arena& arena) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  int B = 4, H = 192, W = 640, reps = 7;
+  int B = 4, H = 192, W = 640, reps = 7, run = 0;
   bool cpu_time = false, profile = false;
+  std::vector<bool> modes = {false};  // fused?
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     if (a == "--size" && i + 1 < argc) std::sscanf(argv[++i], "%dx%d", &H, &W);
     else if (a == "--batch" && i + 1 < argc) B = std::atoi(argv[++i]);
     else if (a == "--reps" && i + 1 < argc) reps = std::atoi(argv[++i]);
+    else if (a == "--run" && i + 1 < argc) run = std::atoi(argv[++i]);
     else if (a == "--cpu-time") cpu_time = true;
     else if (a == "--profile") profile = true;
+    else if (a == "--fused") modes = {true};
+    else if (a == "--compare") modes = {false, true};
     else {
-      std::fprintf(stderr, "usage: bench_loss [--size HxW] [--batch B] [--reps N] [--cpu-time] [--profile]\n");
+      std::fprintf(stderr,
+                   "usage: bench_loss [--size HxW] [--batch B] [--reps N] [--cpu-time] [--profile] [--fused | --compare] "
+                   "[--run N]\n");
       return 2;
     }
   }
@@ -168,26 +194,41 @@ int main(int argc, char** argv) {
     Device dev;
     Setup s = make_setup(dev, B, H, W);
     Arena arena(dev, 64ull << 20, "bench.arena");
-    std::vector<double> times;
-    size_t dispatches = 0;
-    for (int r = 0; r <= reps; ++r) {
-      if (profile && r == reps) dev.set_profiling(true);
-      arena.reset();
-      double w0 = wall_seconds(), c0 = cpu_seconds();
-      Recorder rec(dev);
-      record_step(rec, s, arena);
-      rec.run();
-      double dt = cpu_time ? (cpu_seconds() - c0) / 2 : wall_seconds() - w0;
-      dispatches = rec.dispatches();
-      if (r > 0) times.push_back(dt * 1e3);  // r = 0 warms up (pipeline compilation)
+    std::vector<std::vector<double>> times(modes.size());
+    std::vector<size_t> dispatches(modes.size());
+    std::vector<float> loss(modes.size());
+    // Modes alternate within each rep so that both see the same machine load.
+    for (int r = 0; r <= reps; ++r)
+      for (size_t m = 0; m < modes.size(); ++m) {
+        arena.reset();
+        double w0 = wall_seconds(), c0 = cpu_seconds();
+        Recorder rec(dev);
+        record_step(rec, s, arena, modes[m], run);
+        rec.run();
+        double dt = cpu_time ? (cpu_seconds() - c0) / 2 : wall_seconds() - w0;
+        dispatches[m] = rec.dispatches();
+        loss[m] = s.loss.download()[0];
+        if (r > 0) times[m].push_back(dt * 1e3);  // r = 0 warms up (pipeline compilation)
+      }
+    for (size_t m = 0; m < modes.size(); ++m) {
+      auto& t = times[m];
+      std::sort(t.begin(), t.end());
+      std::printf("loss fwd+bwd %dx%d batch %d, %d scales, %d sources, %s: median %.1f ms (%s, %d reps, min %.1f, "
+                  "max %.1f), %zu dispatches, loss %.5f\n",
+                  H, W, B, kScales, kSources, modes[m] ? "fused" : "unfused", t[t.size() / 2],
+                  cpu_time ? "cpu/2" : "wall", reps, t.front(), t.back(), dispatches[m], loss[m]);
     }
-    std::sort(times.begin(), times.end());
-    float L = s.loss.download()[0];
-    std::printf("loss fwd+bwd %dx%d batch %d, %d scales, %d sources: median %.1f ms (%s, %d reps, min %.1f, max %.1f), "
-                "%zu dispatches, loss %.5f\n",
-                H, W, B, kScales, kSources, times[times.size() / 2], cpu_time ? "cpu/2" : "wall", reps, times.front(),
-                times.back(), dispatches, L);
-    if (profile) std::printf("%s\n", dev.profiler().table(30).c_str());
+    if (profile)
+      for (size_t m = 0; m < modes.size(); ++m) {
+        dev.profiler().clear();
+        dev.set_profiling(true);
+        arena.reset();
+        Recorder rec(dev);
+        record_step(rec, s, arena, modes[m], run);
+        rec.run();
+        dev.set_profiling(false);
+        std::printf("%s:\n%s\n", modes[m] ? "fused" : "unfused", dev.profiler().table(30).c_str());
+      }
   } catch (const std::exception& e) {
     std::fprintf(stderr, "bench_loss: %s\n", e.what());
     return 1;
