@@ -68,6 +68,66 @@ Tensor temp(Recorder& rec, Arena* arena, const Shape& s, const std::string& name
   return arena ? arena->alloc(s, name) : make_tensor(rec.device(), s, name);
 }
 
+// A padded copy of src [NC, H, W] as [NC, Hp, 4*Wp4] (conv2d_stage): reflection or zero padding
+// `pad` on each side, zeros beyond.
+Tensor stage(Recorder& rec, Arena* arena, const Tensor& src, int NC, int H, int W, int pad, bool reflect, int Hp,
+             int Wp4, const std::string& name, const std::string& lbl) {
+  Tensor t = temp(rec, arena, {int64_t(NC), Hp, 4 * int64_t(Wp4)}, name);
+  struct { int NC, H, W, Hp, Wp4, pad; } pc{NC, H, W, Hp, Wp4, pad};
+  rec.dispatch("conv2d_stage", {texel(src), out(t)}, pc, groups_1d(rec.device(), t.numel() / 4, 256),
+               {reflect ? 1u : 0u}, {0, 4.0 * (src.numel() + t.numel()), lbl});
+  return t;
+}
+
+// The weight in GEMM layout [R, KH, KW, Mp] (conv2d_wtrans), Mp a whole number of row tiles;
+// flip: the input-gradient form.
+Tensor transpose_weight(Recorder& rec, Arena* arena, const Tensor& w, const Geometry& g, bool flip, int Mp,
+                        const std::string& lbl) {
+  const int R = flip ? g.K : g.C;
+  Tensor t = temp(rec, arena, {int64_t(R) * g.KH * g.KW * Mp}, flip ? "conv2d.w_flipped" : "conv2d.w_gemm");
+  struct { int K, C, KH, KW, Mp; } pc{g.K, g.C, g.KH, g.KW, Mp};
+  rec.dispatch("conv2d_wtrans", {texel(w), out(t)}, pc, groups_1d(rec.device(), t.numel(), 256), {flip ? 1u : 0u},
+               {0, 4.0 * (w.numel() + t.numel()), lbl});
+  return t;
+}
+
+// The GEMM tiles of conv2d_gemm: TM output rows (a multiple of 4, narrowed for few rows), TN
+// consecutive pixels of a row (4 when 8 would waste much of a narrow row), and the workgroup
+// shrunk to the number of pixel tiles (down to 8, one lavapipe subgroup) for the small layers.
+// Measured on lavapipe (64x192 shapes): 8 x 8 runs 2.4x faster than 16 x 8 (128 accumulators
+// spill), 4 x 8 about the same as 8 x 8, 8 x 12 and 4 x 16 4-10x slower; the 7x7 stem wants 4 x 4
+// (its input row segment is longer).
+struct GemmTiles { uint32_t wg, tm, tn; int xt; };
+GemmTiles gemm_tiles(const Device& dev, int rows_out, int OW, int M, int KW) {
+  GemmTiles t{dev.info().is_cpu ? 64u : 128u, 8, 8, 0};
+  const bool wide = KW >= 5;
+  t.tm = std::max<uint32_t>(4, pow2_at_least(M, wide ? 4 : 8));
+  const int w8 = (OW + 7) / 8 * 8, w4 = (OW + 3) / 4 * 4;
+  if (wide || w8 * 7 > w4 * 8) t.tn = 4;
+  t.xt = (OW + int(t.tn) - 1) / int(t.tn);
+  const uint64_t need = uint64_t(rows_out) * t.xt;
+  while (t.wg > 8 && t.wg / 2 >= need) t.wg /= 2;
+  return t;
+}
+
+// Staged width (in vec4s) that conv2d_gemm reads for an output row of OW pixels at stride S.
+int gemm_width4(const GemmTiles& t, int S, int KW) {
+  const int nf = (S * (int(t.tn) - 1) + KW + 3) / 4;
+  return (S * (t.xt - 1) * int(t.tn)) / 4 + nf;
+}
+
+// One conv2d_gemm dispatch: out [N, M, OH, OW] (+)= conv(Xp [N, R, Hp, 4*Wp4], WT).
+void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y, int N, int R, int M,
+          int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t, bool accum, double flops,
+          const std::string& lbl) {
+  const int Mp4 = int(ceil_div(M, t.tm) * t.tm / 4);  // the weight's rows, padded to whole tiles
+  struct { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT; } pc{N, R, M, OH, OW, Hp, Wp4, Mp4, t.xt};
+  Groups grid{ceil_div(uint64_t(N) * OH * t.xt, t.wg), ceil_div(M, t.tm), 1};
+  rec.dispatch("conv2d_gemm", {texel4(xp), texel4(wt), texel(bias ? *bias : wt), accum ? inout(y) : out(y)}, pc, grid,
+               {t.wg, t.tm, t.tn, uint32_t(KH), uint32_t(KW), uint32_t(S), bias ? 1u : 0u, accum ? 1u : 0u},
+               {flops, 4.0 * (xp.numel() + wt.numel() + (accum ? 2 : 1) * y.numel()), lbl});
+}
+
 }  // namespace
 
 Shape conv2d_output_shape(const Shape& x, const Shape& w, const Conv2dParams& p) {
@@ -80,15 +140,16 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
   Geometry g = geometry(x.shape, w.shape, p);
   expect_shape("output", y, {g.N, g.K, g.OH, g.OW});
   if (bias.defined()) expect_shape("bias", bias, {g.K});
-  struct { int N, C, H, W, K, OH, OW; } pc{g.N, g.C, g.H, g.W, g.K, g.OH, g.OW};
+  const std::string lbl = label(g);
   const uint64_t P = uint64_t(g.N) * g.OH * g.OW;
-  Tiles t = tiles(rec.device(), P, g.K);
-  Groups grid{ceil_div(P, t.wg * t.tn), ceil_div(g.K, t.tm), 1};
-  double flops = 2.0 * P * g.K * g.C * g.KH * g.KW;
-  rec.dispatch("conv2d_fwd", {texel(x), texel(w), texel(bias.defined() ? bias : w), out(y)}, pc, grid,
-               {t.wg, t.tm, t.tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), uint32_t(g.pad), g.reflect ? 1u : 0u,
-                bias.defined() ? 1u : 0u},
-               {flops, 4.0 * (x.numel() + w.numel() + y.numel()), label(g)});
+  const double flops = 2.0 * P * g.K * g.C * g.KH * g.KW;
+  GemmTiles t = gemm_tiles(rec.device(), g.N * g.OH, g.OW, g.K, g.KW);
+  const int Hp = g.H + 2 * g.pad;
+  const int Wp4 = std::max(gemm_width4(t, g.S, g.KW), (g.W + 2 * g.pad + 3) / 4);
+  Tensor xp = stage(rec, nullptr, x, g.N * g.C, g.H, g.W, g.pad, g.reflect, Hp, Wp4, "conv2d.x_padded", lbl);
+  Tensor wt = transpose_weight(rec, nullptr, w, g, false, int(ceil_div(g.K, t.tm) * t.tm), lbl);
+  gemm(rec, xp, wt, bias.defined() ? &bias : nullptr, y, g.N, g.C, g.K, g.OH, g.OW, Hp, Wp4, g.KH, g.KW, g.S, t, false,
+       flops, lbl);
 }
 
 void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tensor& dy, const Tensor& dx,
@@ -98,50 +159,72 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
   const uint64_t P = uint64_t(g.N) * g.OH * g.OW;
   const double flops = 2.0 * P * g.K * g.C * g.KH * g.KW;
   const uint32_t refl = g.reflect ? 1u : 0u;
+  const std::string lbl = label(g);
 
   if (dx.defined()) {
     expect_shape("input gradient", dx, x.shape);
-    struct { int N, C, H, W, K, OH, OW; } pc{g.N, g.C, g.H, g.W, g.K, g.OH, g.OW};
     const int GH = g.reflect ? g.H + 2 * g.pad : g.H, GW = g.reflect ? g.W + 2 * g.pad : g.W;
-    // The largest phase has ceil(G/S) rows and columns.
-    const uint64_t Pmax = uint64_t(g.N) * ((GH + g.S - 1) / g.S) * ((GW + g.S - 1) / g.S);
-    Tiles t = tiles(rec.device(), Pmax, g.C);
-    Groups grid{ceil_div(Pmax, t.wg * t.tn), ceil_div(g.C, t.tm), uint32_t(g.S * g.S)};
-    std::vector<uint32_t> spec{t.wg, t.tm, t.tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), uint32_t(g.pad), refl};
-    Cost cost{flops, 4.0 * (dy.numel() + w.numel() + 2 * dx.numel()), label(g)};
-    if (!g.reflect) {
-      rec.dispatch("conv2d_bwd_input", {texel(dy), texel(w), inout(dx)}, pc, grid, spec, cost);
+    Tensor gpad = g.reflect ? temp(rec, arena, {g.N, g.C, GH, GW}, "conv2d.dx_padded") : dx;
+    if (g.S == 1 && g.KH == g.KW) {
+      // Stride 1: the input gradient (over the padded grid for reflection) is the convolution of
+      // dy, zero-padded by KH-1-pad (KH-1 for the padded grid), with the kernel rotated by 180
+      // degrees and its channel roles swapped: the same GEMM as the forward.
+      const int dpad = g.reflect ? g.KH - 1 : g.KH - 1 - g.pad;
+      GemmTiles t = gemm_tiles(rec.device(), g.N * GH, GW, g.C, g.KW);
+      const int Hp = g.OH + 2 * dpad;
+      const int Wp4 = std::max(gemm_width4(t, 1, g.KW), (g.OW + 2 * dpad + 3) / 4);
+      Tensor dyp = stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, dpad, false, Hp, Wp4, "conv2d.dy_padded", lbl);
+      Tensor wt = transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, t.tm) * t.tm), lbl);
+      gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, !g.reflect, flops, lbl);
     } else {
-      Tensor gpad = temp(rec, arena, {g.N, g.C, GH, GW}, "conv2d.dx_padded");
-      rec.dispatch("conv2d_bwd_input", {texel(dy), texel(w), out(gpad)}, pc, grid, spec, cost);
+      struct { int N, C, H, W, K, OH, OW; } pc{g.N, g.C, g.H, g.W, g.K, g.OH, g.OW};
+      // The largest phase has ceil(G/S) rows and columns.
+      const uint64_t Pmax = uint64_t(g.N) * ((GH + g.S - 1) / g.S) * ((GW + g.S - 1) / g.S);
+      Tiles t = tiles(rec.device(), Pmax, g.C);
+      Groups grid{ceil_div(Pmax, t.wg * t.tn), ceil_div(g.C, t.tm), uint32_t(g.S * g.S)};
+      std::vector<uint32_t> spec{t.wg, t.tm, t.tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), uint32_t(g.pad), refl};
+      Cost cost{flops, 4.0 * (dy.numel() + w.numel() + 2 * dx.numel()), lbl};
+      rec.dispatch("conv2d_bwd_input", {texel(dy), texel(w), g.reflect ? out(gpad) : inout(dx)}, pc, grid, spec, cost);
+    }
+    if (g.reflect) {
       struct { int NC, H, W, pad; } pf{g.N * g.C, g.H, g.W, g.pad};
       rec.dispatch("conv2d_bwd_fold", {texel(gpad), inout(dx)}, pf, groups_1d(rec.device(), dx.numel(), 256), {},
-                   {0, 4.0 * (gpad.numel() + 2 * dx.numel()), label(g)});
+                   {0, 4.0 * (gpad.numel() + 2 * dx.numel()), lbl});
     }
   }
 
   if (dw.defined()) {
     expect_shape("weight gradient", dw, w.shape);
-    // Narrower input-channel tiles when there are few input channels (the RGB stem).
-    const uint32_t tn = g.C <= 4 ? 4 : 8, tm = pow2_at_least(g.K, 8), wg = 64;
-    const uint64_t threads = uint64_t((g.K + tm - 1) / tm) * g.KH * g.KW * ((g.C + tn - 1) / tn);
+    // Both operands staged so they are vec4-fetchable along the pixels: x padded (as the
+    // forward) and dy with its rows rounded up to 4 pixels (zeros). Each invocation holds TM
+    // output x TN input channels x the KW taps of one kernel row; fewer channels for 7x7.
+    const int OW4 = (g.OW + 3) / 4, rows = g.N * g.OH;
+    const uint32_t tn = g.KW >= 5 ? 4 : (g.KW == 1 ? 8 : 4);
+    const uint32_t tm = pow2_at_least(g.K, g.KW >= 5 ? 4 : 8), wg = 64;
+    const int nf = (3 * g.S + g.KW + 3) / 4;
+    const int Hp = g.H + 2 * g.pad;
+    const int Wp4 = std::max(g.S * (OW4 - 1) + nf, (g.W + 2 * g.pad + 3) / 4);
+    Tensor xp = stage(rec, arena, x, g.N * g.C, g.H, g.W, g.pad, g.reflect, Hp, Wp4, "conv2d.x_padded", lbl);
+    Tensor dyp = stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, 0, false, g.OH, OW4, "conv2d.dy_rows4", lbl);
+    const uint64_t threads = uint64_t((g.K + tm - 1) / tm) * g.KH * ((g.C + tn - 1) / tn);
     const uint64_t target = rec.device().info().is_cpu ? 16384 : 65536;
-    uint64_t splits = std::clamp<uint64_t>((target + threads - 1) / threads, 1, std::max<uint64_t>(1, P / 128));
-    const uint64_t chunk = (P + splits - 1) / splits;
-    splits = (P + chunk - 1) / chunk;
-    struct { int N, C, H, W, K, OH, OW, chunk; } pc{g.N, g.C, g.H, g.W, g.K, g.OH, g.OW, int(chunk)};
+    uint64_t splits = std::clamp<uint64_t>((target + threads - 1) / threads, 1,
+                                           std::max<uint64_t>(1, uint64_t(rows) * OW4 * 4 / 128));
+    splits = std::min<uint64_t>(splits, rows);
+    const uint64_t chunk = (rows + splits - 1) / splits;
+    splits = (rows + chunk - 1) / chunk;
+    struct { int N, C, K, OH, Hp, Wp4, OW4, chunk; } pc{g.N, g.C, g.K, g.OH, Hp, Wp4, OW4, int(chunk)};
     Groups grid{ceil_div(threads, wg), uint32_t(splits), 1};
-    std::vector<uint32_t> spec{wg, tm, tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), uint32_t(g.pad), refl,
-                               splits == 1 ? 1u : 0u};
-    Cost cost{flops, 4.0 * (dy.numel() + x.numel() + splits * w.numel()), label(g)};
+    std::vector<uint32_t> spec{wg, tm, tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), splits == 1 ? 1u : 0u};
+    Cost cost{flops, 4.0 * (dyp.numel() + xp.numel() + splits * w.numel()), lbl};
     if (splits == 1) {
-      rec.dispatch("conv2d_bwd_weight", {texel(x), texel(dy), inout(dw)}, pc, grid, spec, cost);
+      rec.dispatch("conv2d_wgrad", {texel4(xp), texel4(dyp), inout(dw)}, pc, grid, spec, cost);
     } else {
       Tensor part = temp(rec, arena, {int64_t(splits), w.numel()}, "conv2d.dw_partials");
-      rec.dispatch("conv2d_bwd_weight", {texel(x), texel(dy), out(part)}, pc, grid, spec, cost);
+      rec.dispatch("conv2d_wgrad", {texel4(xp), texel4(dyp), out(part)}, pc, grid, spec, cost);
       struct { uint32_t n, splits; } pr{uint32_t(w.numel()), uint32_t(splits)};
       rec.dispatch("conv2d_bwd_reduce", {texel(part), inout(dw)}, pr, groups_1d(rec.device(), w.numel(), 256), {},
-                   {double(part.numel()), 4.0 * (part.numel() + 2 * w.numel()), label(g)});
+                   {double(part.numel()), 4.0 * (part.numel() + 2 * w.numel()), lbl});
     }
   }
 
@@ -149,7 +232,7 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     expect_shape("bias gradient", db, {g.K});
     struct { int N, C, HW; } pb{g.N, g.K, g.OH * g.OW};
     rec.dispatch("conv2d_bwd_bias", {texel(dy), inout(db)}, pb, {uint32_t(g.K), 1, 1}, {},
-                 {double(dy.numel()), 4.0 * dy.numel(), label(g)});
+                 {double(dy.numel()), 4.0 * dy.numel(), lbl});
   }
 }
 

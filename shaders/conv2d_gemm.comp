@@ -1,0 +1,72 @@
+#version 450
+#extension GL_GOOGLE_include_directive : require
+// Convolution as a register-tiled implicit GEMM over a staged, padded input (conv2d_stage) and
+// transposed weights (conv2d_wtrans): out[n,m,oy,ox] (+)= sum_{r,ky,kx} WT[r,ky,kx,m] *
+// Xp[n,r,oy*S+ky,ox*S+kx] (+ bias[m]). Used for the forward and, with the flipped weights over
+// the zero-padded dy, for the stride-1 input gradient. Each invocation holds TM channels x TN
+// consecutive pixels of one output row; per (r, ky) it fetches the input row segment that all
+// KW taps of its TN pixels need as NF aligned vec4s, and TM/4 vec4s of weights per tap, so a
+// texel fetch (which costs about the same for vec4 as for a scalar on lavapipe) feeds 4 values.
+#include "common.glsl"
+layout(local_size_x_id = 0) in;
+layout(constant_id = 1) const uint TM = 16;  // multiple of 4
+layout(constant_id = 2) const uint TN = 8;   // multiple of 4
+layout(constant_id = 3) const int KH = 3;
+layout(constant_id = 4) const int KW = 3;
+layout(constant_id = 5) const int S = 1;
+layout(constant_id = 6) const uint BIAS = 0;
+layout(constant_id = 7) const uint ACCUM = 0;
+layout(binding = 0) uniform samplerBuffer Xp;  // RGBA32F view of [N, R, Hp, Wp]
+layout(binding = 1) uniform samplerBuffer WT;  // RGBA32F view of [R, KH, KW, Mp]
+layout(binding = 2) uniform samplerBuffer Bias;
+layout(std430, binding = 3) buffer Y { float y[]; };
+layout(push_constant) uniform P { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT; } p;
+
+const uint TM4 = TM / 4;
+const int NF = (S * (int(TN) - 1) + KW + 3) / 4;
+
+void main() {
+  const int tiles = p.N * p.OH * p.XT;
+  const int t = int(gl_GlobalInvocationID.x);
+  if (t >= tiles) return;
+  const int xt = t % p.XT, row = t / p.XT, oy = row % p.OH, n = row / p.OH;
+  const int ox0 = xt * int(TN);
+  const int m40 = int(gl_WorkGroupID.y * TM4);
+  vec4 acc[TN][TM4];
+  for (uint j = 0; j < TN; ++j)
+    for (uint i = 0; i < TM4; ++i) acc[j][i] = vec4(0.0);
+  const int HpW4 = p.Hp * p.Wp4;
+  int xbase = (n * p.R * p.Hp + oy * S) * p.Wp4 + (ox0 * S) / 4;
+  int wbase = m40;
+  for (int r = 0; r < p.R; ++r) {
+    for (int ky = 0; ky < KH; ++ky) {
+      vec4 row4[NF];
+      for (int f = 0; f < NF; ++f) row4[f] = texelFetch(Xp, xbase + ky * p.Wp4 + f);
+      for (int kx = 0; kx < KW; ++kx) {
+        vec4 a[TM4];
+        for (uint i = 0; i < TM4; ++i) a[i] = texelFetch(WT, wbase + int(i));
+        wbase += p.Mp4;
+        for (uint j = 0; j < TN; ++j) {
+          const int e = S * int(j) + kx;
+          const float b = row4[e / 4][e % 4];
+          for (uint i = 0; i < TM4; ++i) acc[j][i] = fma(a[i], vec4(b), acc[j][i]);
+        }
+      }
+    }
+    xbase += HpW4;
+  }
+  for (uint i = 0; i < TM4; ++i) {
+    for (int c = 0; c < 4; ++c) {
+      const int m = (m40 + int(i)) * 4 + c;
+      if (m >= p.M) break;
+      const float bv = BIAS != 0 ? texelFetch(Bias, m).x : 0.0;
+      const int obase = ((n * p.M + m) * p.OH + oy) * p.OW;
+      for (uint j = 0; j < TN; ++j) {
+        const int ox = ox0 + int(j);
+        if (ox >= p.OW) break;
+        if (ACCUM != 0) y[obase + ox] += acc[j][i][c];
+        else y[obase + ox] = acc[j][i][c] + bv;
+      }
+    }
+  }
+}
