@@ -92,7 +92,7 @@ Tensor transpose_weight(Recorder& rec, Arena* arena, const Tensor& w, const Geom
 }
 
 // The GEMM tiles of conv2d_gemm: TM output rows (a multiple of 4, narrowed for few rows), TN
-// consecutive pixels of a row (4 when 8 would waste much of a narrow row), and the workgroup
+// consecutive pixels of a row (4 when the row is not a multiple of 8), and the workgroup
 // shrunk to the number of pixel tiles (down to 8, one lavapipe subgroup) for the small layers.
 // Measured on lavapipe (64x192 shapes): 8 x 8 runs 2.4x faster than 16 x 8 (128 accumulators
 // spill), 4 x 8 about the same as 8 x 8, 8 x 12 and 4 x 16 4-10x slower; the 7x7 stem wants 4 x 4
@@ -103,7 +103,7 @@ GemmTiles gemm_tiles(const Device& dev, int rows_out, int OW, int M, int KW) {
   const bool wide = KW >= 5;
   t.tm = std::max<uint32_t>(4, pow2_at_least(M, wide ? 4 : 8));
   const int w8 = (OW + 7) / 8 * 8, w4 = (OW + 3) / 4 * 4;
-  if (wide || w8 * 7 > w4 * 8) t.tn = 4;
+  if (wide || w8 > w4) t.tn = 4;  // 4 runs about as fast as 8: avoid any padding waste
   t.xt = (OW + int(t.tn) - 1) / int(t.tn);
   const uint64_t need = uint64_t(rows_out) * t.xt;
   while (t.wg > 8 && t.wg / 2 >= need) t.wg /= 2;
@@ -117,15 +117,20 @@ int gemm_width4(const GemmTiles& t, int S, int KW) {
 }
 
 // One conv2d_gemm dispatch: out [N, M, OH, OW] (+)= conv(Xp [N, R, Hp, 4*Wp4], WT).
+// mode 0: y = conv + bias; 1: y += conv; 2: y is the reflection-padded grid (pad `pado`) of
+// the input gradient: cells inside the image are added to *dx, the border cells written to y.
 void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y, int N, int R, int M,
-          int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t, bool accum, double flops,
-          const std::string& lbl) {
+          int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t, uint32_t mode, double flops,
+          const std::string& lbl, const Tensor* dx = nullptr, int pado = 0) {
   const int Mp4 = int(ceil_div(M, t.tm) * t.tm / 4);  // the weight's rows, padded to whole tiles
   struct { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT; } pc{N, R, M, OH, OW, Hp, Wp4, Mp4, t.xt};
   Groups grid{ceil_div(uint64_t(N) * OH * t.xt, t.wg), ceil_div(M, t.tm), 1};
-  rec.dispatch("conv2d_gemm", {texel4(xp), texel4(wt), texel(bias ? *bias : wt), accum ? inout(y) : out(y)}, pc, grid,
-               {t.wg, t.tm, t.tn, uint32_t(KH), uint32_t(KW), uint32_t(S), bias ? 1u : 0u, accum ? 1u : 0u},
-               {flops, 4.0 * (xp.numel() + wt.numel() + (accum ? 2 : 1) * y.numel()), lbl});
+  // Binding 4 is only written in mode 2; otherwise it is bound to the bias/weight (read-only).
+  rec.dispatch("conv2d_gemm",
+               {texel4(xp), texel4(wt), texel(bias ? *bias : wt), mode == 1 ? inout(y) : out(y),
+                mode == 2 ? inout(*dx) : in(bias ? *bias : wt)},
+               pc, grid, {t.wg, t.tm, t.tn, uint32_t(KH), uint32_t(KW), uint32_t(S), bias ? 1u : 0u, mode, uint32_t(pado)},
+               {flops, 4.0 * (xp.numel() + wt.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
 }
 
 }  // namespace
@@ -148,7 +153,7 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
   const int Wp4 = std::max(gemm_width4(t, g.S, g.KW), (g.W + 2 * g.pad + 3) / 4);
   Tensor xp = stage(rec, nullptr, x, g.N * g.C, g.H, g.W, g.pad, g.reflect, Hp, Wp4, "conv2d.x_padded", lbl);
   Tensor wt = transpose_weight(rec, nullptr, w, g, false, int(ceil_div(g.K, t.tm) * t.tm), lbl);
-  gemm(rec, xp, wt, bias.defined() ? &bias : nullptr, y, g.N, g.C, g.K, g.OH, g.OW, Hp, Wp4, g.KH, g.KW, g.S, t, false,
+  gemm(rec, xp, wt, bias.defined() ? &bias : nullptr, y, g.N, g.C, g.K, g.OH, g.OW, Hp, Wp4, g.KH, g.KW, g.S, t, 0,
        flops, lbl);
 }
 
@@ -165,7 +170,8 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     expect_shape("input gradient", dx, x.shape);
     const int GH = g.reflect ? g.H + 2 * g.pad : g.H, GW = g.reflect ? g.W + 2 * g.pad : g.W;
     Tensor gpad = g.reflect ? temp(rec, arena, {g.N, g.C, GH, GW}, "conv2d.dx_padded") : dx;
-    if (g.S == 1 && g.KH == g.KW) {
+    const bool gemm_path = g.S == 1 && g.KH == g.KW;
+    if (gemm_path) {
       // Stride 1: the input gradient (over the padded grid for reflection) is the convolution of
       // dy, zero-padded by KH-1-pad (KH-1 for the padded grid), with the kernel rotated by 180
       // degrees and its channel roles swapped: the same GEMM as the forward.
@@ -175,7 +181,8 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
       const int Wp4 = std::max(gemm_width4(t, 1, g.KW), (g.OW + 2 * dpad + 3) / 4);
       Tensor dyp = stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, dpad, false, Hp, Wp4, "conv2d.dy_padded", lbl);
       Tensor wt = transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, t.tm) * t.tm), lbl);
-      gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, !g.reflect, flops, lbl);
+      gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, g.reflect ? 2 : 1, flops, lbl,
+           &dx, g.pad);
     } else {
       struct { int N, C, H, W, K, OH, OW; } pc{g.N, g.C, g.H, g.W, g.K, g.OH, g.OW};
       // The largest phase has ceil(G/S) rows and columns.
@@ -187,9 +194,13 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
       rec.dispatch("conv2d_bwd_input", {texel(dy), texel(w), g.reflect ? out(gpad) : inout(dx)}, pc, grid, spec, cost);
     }
     if (g.reflect) {
-      struct { int NC, H, W, pad; } pf{g.N * g.C, g.H, g.W, g.pad};
-      rec.dispatch("conv2d_bwd_fold", {texel(gpad), inout(dx)}, pf, groups_1d(rec.device(), dx.numel(), 256), {},
-                   {0, 4.0 * (gpad.numel() + 2 * dx.numel()), lbl});
+      // The gemm path left only the border cells to fold: visit the pad+1 frame of the image.
+      const bool all = !gemm_path;
+      const int BY = all ? g.H : std::min(g.H, 2 * (g.pad + 1)), BX = all ? g.W : std::min(g.W, 2 * (g.pad + 1));
+      struct { int NC, H, W, pad, BY, BX, interior; } pf{g.N * g.C, g.H, g.W, g.pad, BY, BX, all ? 1 : 0};
+      const uint64_t n = uint64_t(g.N) * g.C * (uint64_t(g.H) * BX + uint64_t(BY) * (g.W - BX));
+      rec.dispatch("conv2d_bwd_fold", {texel(gpad), inout(dx)}, pf, groups_1d(rec.device(), n, 256), {},
+                   {0, 4.0 * 3 * n, lbl});
     }
   }
 

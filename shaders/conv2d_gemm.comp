@@ -15,11 +15,16 @@ layout(constant_id = 3) const int KH = 3;
 layout(constant_id = 4) const int KW = 3;
 layout(constant_id = 5) const int S = 1;
 layout(constant_id = 6) const uint BIAS = 0;
-layout(constant_id = 7) const uint ACCUM = 0;
+layout(constant_id = 7) const uint ACCUM = 0;  // 0: write, 1: add, 2: split (below)
+layout(constant_id = 8) const int PADO = 0;    // ACCUM=2: the reflection padding of the output grid
 layout(binding = 0) uniform samplerBuffer Xp;  // RGBA32F view of [N, R, Hp, Wp]
 layout(binding = 1) uniform samplerBuffer WT;  // RGBA32F view of [R, KH, KW, Mp]
 layout(binding = 2) uniform samplerBuffer Bias;
 layout(std430, binding = 3) buffer Y { float y[]; };
+// ACCUM=2 (input gradient of a reflection-padded conv over the padded grid): cells inside the
+// image are added to DX [N, M, OH-2*PADO, OW-2*PADO] directly, border cells are written to Y,
+// which conv2d_bwd_fold then folds onto the pixels they mirror to (no full-grid pass).
+layout(std430, binding = 4) buffer DX { float dx[]; };
 layout(push_constant) uniform P { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT; } p;
 
 const uint TM4 = TM / 4;
@@ -64,8 +69,15 @@ void main() {
       for (uint j = 0; j < TN; ++j) {
         const int ox = ox0 + int(j);
         if (ox >= p.OW) break;
-        if (ACCUM != 0) y[obase + ox] += acc[j][i][c];
-        else y[obase + ox] = acc[j][i][c] + bv;
+        if (ACCUM == 2) {
+          const int iy = oy - PADO, ix = ox - PADO, H = p.OH - 2 * PADO, W = p.OW - 2 * PADO;
+          if (iy >= 0 && iy < H && ix >= 0 && ix < W) dx[((n * p.M + m) * H + iy) * W + ix] += acc[j][i][c];
+          else y[obase + ox] = acc[j][i][c];
+        } else if (ACCUM == 1) {
+          y[obase + ox] += acc[j][i][c];
+        } else {
+          y[obase + ox] = acc[j][i][c] + bv;
+        }
       }
     }
   }

@@ -1,8 +1,9 @@
 // Times every convolution shape of Monodepth2's networks (ResNet-18 encoder, U-Net depth
 // decoder with reflection padding, disparity heads) forward, backward to the input and backward
 // to the weight, and prints GFLOP/s per shape and the count-weighted totals.
-//   bench_conv [--size 64x192|192x640] [--batch 4] [--reps 5] [--filter substring] [--cpu-time] [--min]
+//   bench_conv [--size 64x192|192x640] [--batch 4] [--reps 5] [--filter substring] [--cpu-time] [--min] [--profile]
 // --cpu-time reports process CPU time / 2 instead of wall time (for a machine shared with others).
+// --profile adds the per-kernel device-time table (timestamps add a little to every dispatch).
 // Each figure is the median over `reps` timed runs after one warm-up run (pipelines compiled).
 #include <algorithm>
 #include <chrono>
@@ -57,7 +58,7 @@ const Layer kLayers[] = {
     {"dec.disp0", 1, 16, 1, 3, 1, 1, true},
 };
 
-bool g_cpu_time = false, g_min = false;
+bool g_cpu_time = false, g_min = false, g_profile = false;
 
 // Process CPU time (all threads) in ms: on a shared machine it measures the work done
 // whatever else is running; divided by the 2 worker threads it estimates the unshared wall time.
@@ -113,10 +114,12 @@ int main(int argc, char** argv) {
     else if (a == "--filter") filter = next();
     else if (a == "--cpu-time") g_cpu_time = true;
     else if (a == "--min") g_min = true;
-    else { std::fprintf(stderr, "usage: bench_conv [--size HxW] [--batch N] [--reps R] [--filter S] [--cpu-time] [--min]\n"); return 2; }
+    else if (a == "--profile") g_profile = true;
+    else { std::fprintf(stderr, "usage: bench_conv [--size HxW] [--batch N] [--reps R] [--filter S] [--cpu-time] [--min] [--profile]\n"); return 2; }
   }
   try {
     Device dev;
+    if (g_profile) dev.set_profiling(true);
     std::printf("conv benchmark %dx%d batch %d, %s of %d (%s ms, GFLOP/s)\n", H, W, N, g_min ? "min" : "median", reps,
                 g_cpu_time ? "cpu/2" : "wall");
     std::printf("%-20s %3s %-26s %9s %7s %9s %7s %9s %7s\n", "layer", "n", "shape", "fwd", "GF/s", "bwd_in", "GF/s",
@@ -145,6 +148,7 @@ int main(int argc, char** argv) {
     }
     std::printf("%-20s %3s %-26s %9.1f %7.1f %9.1f %7.1f %9.1f %7.1f\n", "total (x count)", "", "", tot[0],
                 totf / tot[0] / 1e6, tot[1], totf / tot[1] / 1e6, tot[2], totf / tot[2] / 1e6);
+    if (g_profile) std::printf("%s", dev.profiler().table(60).c_str());
     std::printf("total fwd+bwd %.1f ms, %.1f GFLOP/s\n", tot[0] + tot[1] + tot[2], 3 * totf / (tot[0] + tot[1] + tot[2]) / 1e6);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "bench_conv: %s\n", e.what());
