@@ -39,10 +39,13 @@ std::vector<FrameFile> list_frame_files(const std::string& dir) {
     out.push_back({idx, e.path().string()});
   }
   if (ec) fail("cannot list ", dir, ": ", ec.message());
-  std::sort(out.begin(), out.end(), [](const FrameFile& a, const FrameFile& b) {
-    return a.index != b.index ? a.index < b.index : a.path < b.path;
+  auto rank = [](const std::string& p) { return p.size() > 4 && p.compare(p.size() - 4, 4, ".png") == 0 ? 0 : 1; };
+  std::sort(out.begin(), out.end(), [&](const FrameFile& a, const FrameFile& b) {
+    if (a.index != b.index) return a.index < b.index;
+    return rank(a.path) != rank(b.path) ? rank(a.path) < rank(b.path) : a.path < b.path;
   });
-  // One file per index (a folder with both .png and .jpg of a frame keeps the first: .jpg < .png).
+  // One file per index: a frame present as both .png and .jpg is read from the .png, as
+  // kitti_image_path does.
   out.erase(std::unique(out.begin(), out.end(), [](const FrameFile& a, const FrameFile& b) { return a.index == b.index; }),
             out.end());
   return out;

@@ -56,7 +56,7 @@ struct SceneParams {
   double exposure_variation = 0.2;               // log-exposure wanders by +- this
   double noise_sigma = 0.006;                    // sensor noise (of the [0,1] output)
   // Rendering.
-  int supersample = 2;                           // rays per pixel = supersample^2 (plus one for depth)
+  int supersample = 2;                           // rays per pixel at object and shadow edges: supersample^2
   double max_distance = 300;                     // metres; farther is fog
   std::string texture_dir;                       // optional folder of photos used on some facades
   double photo_texture_prob = 0.5;
