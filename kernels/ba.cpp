@@ -233,7 +233,7 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
     for (auto [b0, nb] : chunks) {
       Push pu = push(k);
       pu.b0 = b0;
-      rec.dispatch("ba_bwd_accum",
+      rec.dispatch(rec.device().info().atomic_variant("ba_bwd_accum"),
                    {texel4(fg_.view(4 * b0 * per, {4 * nb * per})), texel(ft_), in(K_), in(d_[k]), in(T_[k]), in(gpix),
                     in(y), in(gM), in(lambda_), in(gm), in(ghbar), inout(gd[nx]), inout(g_ft),
                     inout(gfg.view(3 * b0 * per, {3 * nb * per})), out(part3)},

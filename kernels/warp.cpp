@@ -66,7 +66,7 @@ void warp_backward(Recorder& rec, const Tensor& src, const Tensor& depth, const 
   Tensor part = gpose.defined() ? temp(rec, arena, {g.B, groups, 12}, "warp.pose_partials") : pose;
   WarpPush p{uint32_t(g.B), uint32_t(g.C), uint32_t(g.H), uint32_t(g.W), uint32_t(g.S), uint32_t(s), params.z_min};
   const double n = double(g.B * g.H * g.W);
-  rec.dispatch("warp_bwd",
+  rec.dispatch(rec.device().info().atomic_variant("warp_bwd"),
                {texel(src), texel(depth), in(pose), in(K), texel(gwarped), gdepth.defined() ? inout(gdepth) : in(pose),
                 gsrc.defined() ? inout(gsrc) : in(pose), gpose.defined() ? out(part) : in(pose)},
                p, {groups, uint32_t(g.B), 1},

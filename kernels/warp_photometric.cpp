@@ -92,7 +92,7 @@ void warp_photometric_backward(Recorder& rec, const Tensor& src, const Tensor& d
   Tensor part = gpose.defined() ? temp(rec, arena, {g.B, groups, 12}, "warp_photometric.pose_partials") : pose;
   Push p{uint32_t(g.B), uint32_t(g.H), uint32_t(g.W), uint32_t(g.S), uint32_t(s), 0, params.warp.z_min, params.alpha};
   const double n = double(g.B * g.H * g.W);
-  rec.dispatch("warp_photometric_bwd",
+  rec.dispatch(rec.device().info().atomic_variant("warp_photometric_bwd"),
                {texel(src), texel(depth), in(pose), in(K), texel(target), texel(gmap), texel(coef),
                 gdepth.defined() ? inout(gdepth) : in(pose), gsrc.defined() ? inout(gsrc) : in(pose),
                 gpose.defined() ? out(part) : in(pose)},

@@ -1,10 +1,12 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
+#include "atomic_float.glsl"
+//! variant fatomic -DFLOAT_ATOMICS=1
 // Backward of the fused residual / Jacobian / accumulation pass. Each invocation owns one pixel
 // and recomputes r and J for each (source, channel) from the step's stored d and T, then takes
 // dL/dH_ss, dL/dg_s, dL/dh_p, dL/de_p, dL/dw_p and dL/d(mean |r|) back through J and r to
-// (a) the sampled (F, Gx, Gy): scattered into gfg [B,S,C,H,W,3] by compare-and-swap float adds
-//     (core 32-bit integer atomics, no float-atomic extension needed);
+// (a) the sampled (F, Gx, Gy): scattered into gfg [B,S,C,H,W,3] by atomic float adds
+//     (native where the device has them, else compare-and-swap: atomic_float.glsl);
 // (b) the target features: dL/dF_t -= dL/dr (the pixel's own entries, no race);
 // (c) the geometry: the sample position, P and [X]x, hence d_p and the pose (R, t), the
 //     pose part as workgroup partials.
@@ -29,18 +31,12 @@ layout(std430, binding = 9) readonly buffer GMI { float gmi[]; };
 layout(std430, binding = 10) readonly buffer GHB { float ghbar[]; };
 layout(std430, binding = 11) buffer GD { float gd[]; };
 layout(std430, binding = 12) buffer GFT { float gft[]; };
-layout(std430, binding = 13) buffer GFG { uint gfg[]; };
+layout(std430, binding = 13) buffer GFG { ATOMIC_FLOAT_T gfg[]; };
 layout(std430, binding = 14) writeonly buffer PT { float part[]; };
 const uint n = 6 * S, KP = 12 * S;
 shared float sh[16 * KP];
 
-void add_f(uint i, float v) {
-  uint old = gfg[i], want;
-  do {
-    want = old;
-    old = atomicCompSwap(gfg[i], want, floatBitsToUint(uintBitsToFloat(want) + v));
-  } while (old != want);
-}
+void add_f(uint i, float v) { atomic_add_float(gfg, i, v); }
 void scatter(uint base, BAGeo G, uint W, vec3 gv) {
   const float w00 = (1.0 - G.ay) * (1.0 - G.ax), w01 = (1.0 - G.ay) * G.ax, w10 = G.ay * (1.0 - G.ax), w11 = G.ay * G.ax;
   const uint o = (base + uint(G.i0) * W + uint(G.j0)) * 3u;

@@ -1,5 +1,6 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
+#include "atomic_float.glsl"
 // Inverse warping: back-project each target pixel with its depth and K^-1, move it with T
 // (target to source, X_s = R X_t + t), project with K and sample the source bilinearly.
 // Pixel centres sit at integer coordinates; x0 = min(floor(x), W-2) inside the image, so an
@@ -12,6 +13,7 @@
 // Backward (variant bwd): + texel gwarped -> gdepth (+=), gsrc (+=, atomic), pose partials
 //           [B, groups, 12] (the 3x4 top block, summed by warp_pose_reduce).
 //! variant bwd -DBACKWARD=1
+//! variant bwd_fatomic -DBACKWARD=1 -DFLOAT_ATOMICS=1
 #extension GL_KHR_shader_subgroup_arithmetic : enable
 #extension GL_KHR_shader_subgroup_basic : enable
 #include "common.glsl"
@@ -30,7 +32,7 @@ layout(std430, binding = 5) writeonly buffer Mask { float mask[]; };
 #else
 layout(binding = 4) uniform samplerBuffer gwarped;
 layout(std430, binding = 5) buffer GD { float gdepth[]; };
-layout(std430, binding = 6) buffer GS { uint gsrc[]; };  // float bits, added by compare-and-swap
+layout(std430, binding = 6) buffer GS { ATOMIC_FLOAT_T gsrc[]; };  // see atomic_float.glsl
 layout(std430, binding = 7) writeonly buffer GP { float gpose_part[]; };
 shared float red[12 * 64];
 #endif
@@ -112,12 +114,7 @@ void main() {
             if (xx < 0 || yy < 0 || xx >= W || yy >= H) continue;
             float wgt = ((k & 1) != 0 ? ax : 1.0 - ax) * ((k >> 1) != 0 ? ay : 1.0 - ay);
             uint idx = plane + uint(yy * W + xx);
-            uint old = gsrc[idx];
-            for (;;) {
-              uint got = atomicCompSwap(gsrc[idx], old, floatBitsToUint(uintBitsToFloat(old) + go * wgt));
-              if (got == old) break;
-              old = got;
-            }
+            atomic_add_float(gsrc, idx, go * wgt);
           }
         }
       }

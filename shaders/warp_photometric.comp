@@ -1,5 +1,6 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
+#include "atomic_float.glsl"
 // Inverse warping fused with the L1+SSIM photometric map: the warped image never goes to memory.
 // Same warp as warp.comp (x0 = min(floor(x), W-2), border/zeros padding, validity mask) and the
 // same map as photometric.comp (3x3 windows with reflection padding, C1 = 0.01^2, C2 = 0.03^2).
@@ -16,6 +17,7 @@
 //   through the bilinear sample and the projection as warp.comp's backward: gdepth (+=), gsrc
 //   (+=, compare-and-swap float adds), pose partials [B, groups, 12] for warp_pose_reduce.
 //! variant bwd -DBACKWARD=1
+//! variant bwd_fatomic -DBACKWARD=1 -DFLOAT_ATOMICS=1
 #extension GL_KHR_shader_subgroup_arithmetic : enable
 #extension GL_KHR_shader_subgroup_basic : enable
 #include "common.glsl"
@@ -40,7 +42,7 @@ layout(std430, binding = 7) writeonly buffer Cf { float coef[]; };
 layout(binding = 5) uniform samplerBuffer gmap;
 layout(binding = 6) uniform samplerBuffer coef;
 layout(std430, binding = 7) buffer GD { float gdepth[]; };
-layout(std430, binding = 8) buffer GS { uint gsrc[]; };  // float bits, added by compare-and-swap
+layout(std430, binding = 8) buffer GS { ATOMIC_FLOAT_T gsrc[]; };  // see atomic_float.glsl
 layout(std430, binding = 9) writeonly buffer GP { float gpose_part[]; };
 shared float red[12 * 64];
 #endif
@@ -275,12 +277,7 @@ void main() {
             if (xx < 0 || yy < 0 || xx >= W || yy >= H) continue;
             float wgt = ((k & 1) != 0 ? sm.ax : 1.0 - sm.ax) * ((k >> 1) != 0 ? sm.ay : 1.0 - sm.ay);
             uint idx = plane + uint(yy * W + xx);
-            uint old = gsrc[idx];
-            for (;;) {
-              uint got = atomicCompSwap(gsrc[idx], old, floatBitsToUint(uintBitsToFloat(old) + go * wgt));
-              if (got == old) break;
-              old = got;
-            }
+            atomic_add_float(gsrc, idx, go * wgt);
           }
         }
       }

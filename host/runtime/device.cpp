@@ -19,9 +19,9 @@ static bool env_on(const char* name) {
 
 std::string DeviceInfo::summary() const {
   char buf[512];
-  std::snprintf(buf, sizeof buf, "%s (%s), driver %s, Vulkan %u.%u, subgroup %u", name.c_str(),
+  std::snprintf(buf, sizeof buf, "%s (%s), driver %s, Vulkan %u.%u, subgroup %u%s", name.c_str(),
                 type.c_str(), driver.c_str(), VK_API_VERSION_MAJOR(api_version),
-                VK_API_VERSION_MINOR(api_version), subgroup_size);
+                VK_API_VERSION_MINOR(api_version), subgroup_size, float_atomic_add ? ", float atomics" : "");
   return buf;
 }
 
@@ -188,6 +188,17 @@ Device::Device(const DeviceOptions& opts) {
   if (!has_ext(VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME))
     fail("device ", info_.name, " lacks ", VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME, ", which vkdba needs");
   std::vector<const char*> dexts = {VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME};
+  // Native float atomic adds (scatter gradients of bilinear sampling) where the driver has them;
+  // shaders fall back to compare-and-swap otherwise. VKDBA_FLOAT_ATOMICS=0 forces the fallback.
+  VkPhysicalDeviceShaderAtomicFloatFeaturesEXT af{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SHADER_ATOMIC_FLOAT_FEATURES_EXT};
+  if (has_ext(VK_EXT_SHADER_ATOMIC_FLOAT_EXTENSION_NAME)) {
+    VkPhysicalDeviceFeatures2 f2{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_FEATURES_2};
+    f2.pNext = &af;
+    vkGetPhysicalDeviceFeatures2(phys_, &f2);
+  }
+  const char* fa_env = std::getenv("VKDBA_FLOAT_ATOMICS");
+  info_.float_atomic_add = af.shaderBufferFloat32AtomicAdd == VK_TRUE && !(fa_env && std::strcmp(fa_env, "0") == 0);
+  if (info_.float_atomic_add) dexts.push_back(VK_EXT_SHADER_ATOMIC_FLOAT_EXTENSION_NAME);
 
   float prio = 1.0f;
   VkDeviceQueueCreateInfo qci{VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO};
@@ -204,6 +215,9 @@ Device::Device(const DeviceOptions& opts) {
   VkPhysicalDeviceVulkan12Features e12{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_VULKAN_1_2_FEATURES};
   e12.scalarBlockLayout = f12.scalarBlockLayout;
   e12.shaderFloat16 = VK_FALSE;
+  VkPhysicalDeviceShaderAtomicFloatFeaturesEXT eaf{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SHADER_ATOMIC_FLOAT_FEATURES_EXT};
+  eaf.shaderBufferFloat32AtomicAdd = VK_TRUE;
+  if (info_.float_atomic_add) e12.pNext = &eaf;
   VkPhysicalDeviceFeatures2 ef{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_FEATURES_2};
   ef.pNext = &e12;
   ef.features.shaderInt64 = fq.features.shaderInt64;

@@ -35,6 +35,11 @@ struct DeviceInfo {
   uint32_t max_groups[3] = {0, 0, 0};
   float timestamp_period_ns = 0;
   bool timestamps = false;
+  bool float_atomic_add = false;  // VK_EXT_shader_atomic_float on storage buffers
+  // A shader family's name with its float-atomic variant where the device has the feature.
+  std::string atomic_variant(const std::string& shader, const std::string& suffix = "_fatomic") const {
+    return float_atomic_add ? shader + suffix : shader;
+  }
   std::string summary() const;
 };
 
