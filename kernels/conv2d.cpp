@@ -184,14 +184,17 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
       gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, g.reflect ? 2 : 1, flops, lbl,
            &dx, g.pad);
     } else {
-      struct { int N, C, H, W, K, OH, OW; } pc{g.N, g.C, g.H, g.W, g.K, g.OH, g.OW};
       // The largest phase has ceil(G/S) rows and columns.
       const uint64_t Pmax = uint64_t(g.N) * ((GH + g.S - 1) / g.S) * ((GW + g.S - 1) / g.S);
       Tiles t = tiles(rec.device(), Pmax, g.C);
+      t.tm = std::max<uint32_t>(4, t.tm);  // whole vec4s of the flipped weight
+      const int Mp = int(ceil_div(g.C, t.tm) * t.tm);
+      Tensor wt = transpose_weight(rec, arena, w, g, true, Mp, lbl);
+      struct { int N, C, H, W, K, OH, OW, Mp4; } pc{g.N, g.C, g.H, g.W, g.K, g.OH, g.OW, Mp / 4};
       Groups grid{ceil_div(Pmax, t.wg * t.tn), ceil_div(g.C, t.tm), uint32_t(g.S * g.S)};
       std::vector<uint32_t> spec{t.wg, t.tm, t.tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), uint32_t(g.pad), refl};
       Cost cost{flops, 4.0 * (dy.numel() + w.numel() + 2 * dx.numel()), lbl};
-      rec.dispatch("conv2d_bwd_input", {texel(dy), texel(w), g.reflect ? out(gpad) : inout(dx)}, pc, grid, spec, cost);
+      rec.dispatch("conv2d_bwd_input", {texel(dy), texel4(wt), g.reflect ? out(gpad) : inout(dx)}, pc, grid, spec, cost);
     }
     if (g.reflect) {
       // The gemm path left only the border cells to fold: visit the pad+1 frame of the image.

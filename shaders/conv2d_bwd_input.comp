@@ -17,9 +17,12 @@ layout(constant_id = 5) const int S = 1;
 layout(constant_id = 6) const int PAD = 1;
 layout(constant_id = 7) const uint REFLECT = 0;
 layout(binding = 0) uniform samplerBuffer DY;
-layout(binding = 1) uniform samplerBuffer Wt;
+// The weight as conv2d_wtrans FLIP=1 writes it, [K, KH, KW, Mp] rotated by 180 degrees, as
+// RGBA32F: the TM input channels of a tap come in TM/4 vec4 fetches.
+layout(binding = 1) uniform samplerBuffer WT;
 layout(std430, binding = 2) buffer DX { float dx[]; };
-layout(push_constant) uniform P { int N, C, H, W, K, OH, OW; } p;
+layout(push_constant) uniform P { int N, C, H, W, K, OH, OW, Mp4; } p;
+const uint TM4 = TM / 4;
 
 void main() {
   const int OHW = p.OH * p.OW, KHW = KH * KW;
@@ -42,8 +45,6 @@ void main() {
     py_[j] = fy + a * S;
     px_[j] = fx + (r - a * cx) * S;
   }
-  int wcol[TM];
-  for (uint i = 0; i < TM; ++i) wcol[i] = min(ci0 + int(i), p.C - 1) * KHW;
   float acc[TM][TN];
   for (uint i = 0; i < TM; ++i)
     for (uint j = 0; j < TN; ++j) acc[i][j] = 0.0;
@@ -60,13 +61,14 @@ void main() {
         m[j] = ok ? 1.0 : 0.0;
         off[j] = n_[j] * p.K * OHW + clamp(oy, 0, p.OH - 1) * p.OW + clamp(ox, 0, p.OW - 1);
       }
-      const int kk = ky * KW + kx;
+      const int kflip = KHW - 1 - (ky * KW + kx);
       for (int co = 0; co < p.K; ++co) {
-        float a[TM], b[TN];
-        for (uint i = 0; i < TM; ++i) a[i] = texelFetch(Wt, co * p.C * KHW + wcol[i] + kk).x;
+        vec4 a[TM4];
+        float b[TN];
+        for (uint i = 0; i < TM4; ++i) a[i] = texelFetch(WT, (co * KHW + kflip) * p.Mp4 + ci0 / 4 + int(i));
         for (uint j = 0; j < TN; ++j) b[j] = texelFetch(DY, off[j] + co * OHW).x * m[j];
         for (uint i = 0; i < TM; ++i)
-          for (uint j = 0; j < TN; ++j) acc[i][j] = fma(a[i], b[j], acc[i][j]);
+          for (uint j = 0; j < TN; ++j) acc[i][j] = fma(a[i / 4][i % 4], b[j], acc[i][j]);
       }
     }
   }
