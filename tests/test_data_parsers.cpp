@@ -40,12 +40,20 @@ std::string error_of(F&& f) {
 
 #define EXPECT_HAS(msg, part) EXPECT_NE(std::string(msg).find(part), std::string::npos) << "message: " << (msg)
 
+fs::path temp_root() { return fs::temp_directory_path() / ("vkdba_test_parsers_" + std::to_string(getpid())); }
+
 fs::path temp_dir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() / ("vkdba_test_parsers_" + std::to_string(getpid())) / name;
+  fs::path d = temp_root() / name;
   fs::remove_all(d);
   fs::create_directories(d);
   return d;
 }
+
+// Removes this process's temporary folder when the tests end.
+struct TempCleanup : ::testing::Environment {
+  void TearDown() override { fs::remove_all(temp_root()); }
+};
+const auto* const kCleanup = ::testing::AddGlobalTestEnvironment(new TempCleanup);
 
 // A real KITTI 2011_09_26 calib_cam_to_cam.txt excerpt style: the same keys and formatting.
 std::string cam_to_cam_text() { return format_cam_to_cam(make_kitti_calib(375, 1242)); }
