@@ -95,6 +95,14 @@ foreach(src ${TEST_SRCS})
   endif()
 endforeach()
 
+# The discrete-GPU memory path (device-local tensors, staging copies), exercised on any device.
+foreach(t test_runtime test_basic)
+  if(TARGET ${t})
+    add_test(NAME ${t}_staging COMMAND ${t})
+    set_tests_properties(${t}_staging PROPERTIES ENVIRONMENT "VKDBA_FORCE_STAGING=1")
+  endif()
+endforeach()
+
 # A shader with an error must fail with glslang's "file:line" message (what the build prints).
 add_test(NAME shader_error_names_file_and_line
          COMMAND ${GLSLANG} --target-env vulkan1.2 -o ${CMAKE_BINARY_DIR}/broken.spv

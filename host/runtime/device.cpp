@@ -246,6 +246,8 @@ Device::Device(const DeviceOptions& opts) {
     if ((f & need) == need && mem_.memoryHeaps[mem_.memoryTypes[i].heapIndex].size >= (1ull << 30)) host_visible_ = true;
   }
   if (info_.is_cpu) host_visible_ = true;
+  // Exercises the discrete-GPU path (device-local memory, staging copies) on any device.
+  if (env_on("VKDBA_FORCE_STAGING")) host_visible_ = false;
 
   pipelines_ = std::make_unique<PipelineCache>(*this);
   profiler_ = std::make_unique<Profiler>();

@@ -93,12 +93,39 @@ Tensor Tensor::reshape(const Shape& s) const {
 std::string Tensor::describe() const { return "'" + name + "' " + shape_text(shape); }
 
 // Staging path for device-local memory: a host-visible buffer and a copy command.
-static void staged_copy(Device& dev, VkBuffer dst, uint64_t dst_off, VkBuffer src, uint64_t src_off, uint64_t bytes) {
-  dev.run_now([&](VkCommandBuffer cb) {
-    VkBufferCopy c{src_off, dst_off, bytes};
-    vkCmdCopyBuffer(cb, src, dst, 1, &c);
-  });
-}
+namespace {
+struct Staging {
+  Device& dev;
+  VkBuffer buf = VK_NULL_HANDLE;
+  VkDeviceMemory mem = VK_NULL_HANDLE;
+  void* ptr = nullptr;
+  Staging(Device& d, uint64_t bytes) : dev(d) {
+    VkBufferCreateInfo bci{VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO};
+    bci.size = std::max<uint64_t>(bytes, 4);
+    bci.usage = VK_BUFFER_USAGE_TRANSFER_SRC_BIT | VK_BUFFER_USAGE_TRANSFER_DST_BIT;
+    VK_CHECK(vkCreateBuffer(dev.handle(), &bci, nullptr, &buf));
+    VkMemoryRequirements req;
+    vkGetBufferMemoryRequirements(dev.handle(), buf, &req);
+    VkMemoryAllocateInfo mai{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
+    mai.allocationSize = req.size;
+    mai.memoryTypeIndex = dev.memory_type(req.memoryTypeBits, VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT | VK_MEMORY_PROPERTY_HOST_COHERENT_BIT);
+    VK_CHECK(vkAllocateMemory(dev.handle(), &mai, nullptr, &mem));
+    VK_CHECK(vkBindBufferMemory(dev.handle(), buf, mem, 0));
+    VK_CHECK(vkMapMemory(dev.handle(), mem, 0, VK_WHOLE_SIZE, 0, &ptr));
+  }
+  ~Staging() {
+    vkUnmapMemory(dev.handle(), mem);
+    vkDestroyBuffer(dev.handle(), buf, nullptr);
+    vkFreeMemory(dev.handle(), mem, nullptr);
+  }
+  void copy(VkBuffer dst, uint64_t dst_off, VkBuffer src, uint64_t src_off, uint64_t bytes) {
+    dev.run_now([&](VkCommandBuffer cb) {
+      VkBufferCopy c{src_off, dst_off, bytes};
+      vkCmdCopyBuffer(cb, src, dst, 1, &c);
+    });
+  }
+};
+}  // namespace
 
 void Tensor::upload(std::span<const float> data) const {
   if (static_cast<int64_t>(data.size()) != numel())
@@ -107,27 +134,9 @@ void Tensor::upload(std::span<const float> data) const {
     std::memcpy(static_cast<char*>(buf->mapped()) + offset, data.data(), bytes());
     return;
   }
-  Device& dev = buf->device();
-  VkBufferCreateInfo bci{VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO};
-  bci.size = std::max<uint64_t>(bytes(), 4);
-  bci.usage = VK_BUFFER_USAGE_TRANSFER_SRC_BIT | VK_BUFFER_USAGE_TRANSFER_DST_BIT;
-  VkBuffer sb;
-  VK_CHECK(vkCreateBuffer(dev.handle(), &bci, nullptr, &sb));
-  VkMemoryRequirements req;
-  vkGetBufferMemoryRequirements(dev.handle(), sb, &req);
-  VkMemoryAllocateInfo mai{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
-  mai.allocationSize = req.size;
-  mai.memoryTypeIndex = dev.memory_type(req.memoryTypeBits, VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT | VK_MEMORY_PROPERTY_HOST_COHERENT_BIT);
-  VkDeviceMemory sm;
-  VK_CHECK(vkAllocateMemory(dev.handle(), &mai, nullptr, &sm));
-  VK_CHECK(vkBindBufferMemory(dev.handle(), sb, sm, 0));
-  void* p;
-  VK_CHECK(vkMapMemory(dev.handle(), sm, 0, VK_WHOLE_SIZE, 0, &p));
-  std::memcpy(p, data.data(), bytes());
-  staged_copy(dev, buf->handle(), offset, sb, 0, bytes());
-  vkUnmapMemory(dev.handle(), sm);
-  vkDestroyBuffer(dev.handle(), sb, nullptr);
-  vkFreeMemory(dev.handle(), sm, nullptr);
+  Staging st(buf->device(), bytes());
+  std::memcpy(st.ptr, data.data(), bytes());
+  st.copy(buf->handle(), offset, st.buf, 0, bytes());
 }
 
 std::vector<float> Tensor::download() const {
@@ -136,27 +145,9 @@ std::vector<float> Tensor::download() const {
     std::memcpy(out.data(), static_cast<const char*>(buf->mapped()) + offset, bytes());
     return out;
   }
-  Device& dev = buf->device();
-  VkBufferCreateInfo bci{VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO};
-  bci.size = std::max<uint64_t>(bytes(), 4);
-  bci.usage = VK_BUFFER_USAGE_TRANSFER_DST_BIT;
-  VkBuffer sb;
-  VK_CHECK(vkCreateBuffer(dev.handle(), &bci, nullptr, &sb));
-  VkMemoryRequirements req;
-  vkGetBufferMemoryRequirements(dev.handle(), sb, &req);
-  VkMemoryAllocateInfo mai{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
-  mai.allocationSize = req.size;
-  mai.memoryTypeIndex = dev.memory_type(req.memoryTypeBits, VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT | VK_MEMORY_PROPERTY_HOST_COHERENT_BIT);
-  VkDeviceMemory sm;
-  VK_CHECK(vkAllocateMemory(dev.handle(), &mai, nullptr, &sm));
-  VK_CHECK(vkBindBufferMemory(dev.handle(), sb, sm, 0));
-  staged_copy(dev, sb, 0, buf->handle(), offset, bytes());
-  void* p;
-  VK_CHECK(vkMapMemory(dev.handle(), sm, 0, VK_WHOLE_SIZE, 0, &p));
-  std::memcpy(out.data(), p, bytes());
-  vkUnmapMemory(dev.handle(), sm);
-  vkDestroyBuffer(dev.handle(), sb, nullptr);
-  vkFreeMemory(dev.handle(), sm, nullptr);
+  Staging st(buf->device(), bytes());
+  st.copy(st.buf, 0, buf->handle(), offset, bytes());
+  std::memcpy(out.data(), st.ptr, bytes());
   return out;
 }
 
