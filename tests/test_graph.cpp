@@ -1,6 +1,8 @@
 // The graph executor on basic ops with known gradients: forward and backward of a small graph
 // where one parameter feeds two nodes (gradients accumulate) and one node reads the same value
 // twice; a long chain whose memory is reused, and the parameter store's safetensors round trip.
+#include <unistd.h>
+
 #include <cmath>
 #include <filesystem>
 
@@ -182,7 +184,7 @@ TEST_F(GraphTest, ParamsRoundTripThroughSafetensors) {
   ps.save_to(f, true);
   EXPECT_TRUE(f.has("optimizer.exp_avg.enc.conv1.weight"));
   EXPECT_FALSE(f.has("optimizer.exp_avg.enc.bn1.running_mean"));
-  const std::string path = (std::filesystem::temp_directory_path() / "vkdba_test_params.safetensors").string();
+  const std::string path = (std::filesystem::temp_directory_path() / ("vkdba_test_params_" + std::to_string(::getpid()) + ".safetensors")).string();
   write_safetensors(path, f);
 
   ParamStore other;

@@ -1,5 +1,7 @@
 // The runtime itself: hazard tracking, refused dispatches, limits, submit splitting, the
 // profiler's output, the arena, device selection and safetensors.
+#include <unistd.h>
+
 #include <nlohmann/json.hpp>
 
 #include <cstdio>
@@ -163,7 +165,7 @@ TEST(DeviceSelection, UnknownNameIsAClearError) {
 }
 
 TEST(Safetensors, RoundTripAndErrors) {
-  auto dir = std::filesystem::temp_directory_path() / "vkdba_st_test";
+  auto dir = std::filesystem::temp_directory_path() / ("vkdba_st_test_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   std::string path = (dir / "a.safetensors").string();
   TensorFile f;

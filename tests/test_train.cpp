@@ -2,6 +2,8 @@
 // checkpoint ends where an uninterrupted run ends; a checkpoint of another configuration is
 // refused naming the key; a non-finite value stops the run naming the step and the op, and the
 // last good checkpoint stays.
+#include <unistd.h>
+
 #include <cmath>
 #include <filesystem>
 
@@ -16,7 +18,8 @@ namespace fs = std::filesystem;
 
 class TrainTest : public VkTest {
  protected:
-  static fs::path root() { return fs::temp_directory_path() / "vkdba_test_train"; }
+  // Per process: ctest runs this file twice at once (default and subgroup-size-4 twins).
+  static fs::path root() { return fs::temp_directory_path() / ("vkdba_test_train_" + std::to_string(::getpid())); }
   static data::GeneratedDataset& dataset() {
     static data::GeneratedDataset ds = [] {
       data::GenerateConfig g;
