@@ -380,6 +380,12 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
     const Shape& ds = g.shape(disps[s]);
     Value img = s == 0 ? h.target : L.resize("target_" + std::to_string(s), h.target, ops::Resample::Area, ds[2], ds[3]);
     Value disp = s == 0 && ba ? reciprocal(g, "ba.disparity", D_hat) : disps[s];
+    // On the disparity divided by its per-image mean (Monodepth2's norm_disp): the photometric
+    // term is blind to the depth's scale (the warp sees mean-normalised depth), so a smoothness
+    // term on the raw disparity would be the only pull on that scale, towards disp -> 0, which
+    // Adam follows at full step size however small the weight: the sigmoid saturates and the
+    // depth goes flat (seen as disparity 0 everywhere after ~80 steps at lr 1e-3).
+    disp = mean_norm(g, "smoothness_" + std::to_string(s) + ".norm", disp);
     const std::string sname = "smoothness_" + std::to_string(s);
     Value sl = smoothness(g, sname, disp, img, cfg.smoothness_weight / static_cast<float>(1 << s) / cfg.scales);
     g.keep(sl);
