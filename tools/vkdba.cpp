@@ -42,6 +42,7 @@ options:
   --epochs N           stop after N epochs (default 20)
   --batch N            batch size (default 4)
   --lr X               Adam learning rate (default 2e-4)
+  --pose-lr-scale X    the pose networks' learning rate is lr times X (default 1)
   --seed N             seed of initialisation, data order and augmentation (default 0)
   --resume             continue from the run's checkpoint
   --checkpoint-every N steps between checkpoints (default 100)
@@ -59,7 +60,7 @@ options:
 struct Args {
   std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out;
   int64_t steps = 0, profile_step = -1, max_images = -1;
-  double minutes = -1, lr = 2e-4;
+  double minutes = -1, lr = 2e-4, pose_lr_scale = 1;
   int epochs = 20, batch = 4, checkpoint_every = 100, picture_every = 100, val_every = 200, ba_iterations = 0;
   uint64_t seed = 0;
   bool resume = false, check_ops = false, progress = true;
@@ -95,6 +96,7 @@ static Args parse(int argc, char** argv) {
       else if (f == "--epochs") a.epochs = std::stoi(value("--epochs"));
       else if (f == "--batch") a.batch = std::stoi(value("--batch"));
       else if (f == "--lr") a.lr = std::stod(value("--lr"));
+      else if (f == "--pose-lr-scale") a.pose_lr_scale = std::stod(value("--pose-lr-scale"));
       else if (f == "--seed") a.seed = std::stoull(value("--seed"));
       else if (f == "--checkpoint-every") a.checkpoint_every = std::stoi(value("--checkpoint-every"));
       else if (f == "--picture-every") a.picture_every = std::stoi(value("--picture-every"));
@@ -252,6 +254,7 @@ static int run(const Args& a) {
     tc.minutes = a.minutes;
     tc.epochs = a.epochs;
     tc.lr = static_cast<float>(a.lr);
+    tc.pose_lr_scale = static_cast<float>(a.pose_lr_scale);
     tc.seed = a.seed;
     tc.resume = a.resume;
     tc.checkpoint_every = a.checkpoint_every;

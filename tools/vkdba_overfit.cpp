@@ -3,7 +3,8 @@
 // same batch and the gradient norm of each parameter group (depth encoder, depth decoder, pose
 // networks, BA). A model whose backward chain and optimiser work drives the photometric loss
 // well below the identity loss within a few dozen steps.
-//   vkdba_overfit [--data DIR] [--steps N] [--lr X] [--ba off|on|prior]
+//   vkdba_overfit [--data DIR] [--steps N] [--lr X] [--pose-lr-scale X] [--ba off|on|prior]
+//   vkdba_overfit --baselines   (scores the ground truth, a flat map and a ground plane)
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -37,7 +38,7 @@ int main(int argc, char** argv) {
     std::string data = "runs/data", ba = "off";
     int steps = 40;
     bool baselines = false;
-    double lr = 2e-4;
+    double lr = 2e-4, pose_lr_scale = 1;
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
       auto val = [&]() -> std::string {
@@ -47,9 +48,10 @@ int main(int argc, char** argv) {
       if (f == "--data") data = val();
       else if (f == "--steps") steps = std::stoi(val());
       else if (f == "--lr") lr = std::stod(val());
+      else if (f == "--pose-lr-scale") pose_lr_scale = std::stod(val());
       else if (f == "--ba") ba = val();
       else if (f == "--baselines") baselines = true;
-      else fail("unknown option '", f, "' (--data DIR, --steps N, --lr X, --ba off|on|prior)");
+      else fail("unknown option '", f, "' (--data DIR, --steps N, --lr X, --pose-lr-scale X, --ba off|on|prior, --baselines)");
     }
     Device dev;
     train::TrainConfig tc;
@@ -64,6 +66,7 @@ int main(int argc, char** argv) {
     tc.data.snippet = tc.model.sources + 1;
     tc.data.augment = false;
     tc.lr = static_cast<float>(lr);
+    tc.pose_lr_scale = static_cast<float>(pose_lr_scale);
     tc.progress = false;
     if (baselines) {
       // The evaluation path scored with known answers: the ground truth itself (~0), a flat

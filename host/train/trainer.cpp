@@ -28,6 +28,23 @@ Trainer::Trainer(Device& dev, TrainConfig cfg) : dev_(dev), cfg_(std::move(cfg))
   model_ = std::make_unique<model::TrainModel>(dev, params_, cfg_.model);
   norm_result_ = make_tensor(dev, {4}, "grad_norm.result");
   st_.lr = cfg_.lr;
+  // The pose networks' parameters ("pose_encoder.*", "pose.*") are registered one after the
+  // other, so they are one contiguous range of the flat arena (checked here).
+  int64_t count = 0;
+  pose_begin_ = pose_end_ = 0;
+  for (const auto& e : params_.entries()) {
+    if (!e.trainable || e.name.rfind("pose", 0) != 0) continue;
+    int64_t numel = 1;
+    for (auto d : e.shape) numel *= d;
+    if (count == 0) pose_begin_ = e.offset;
+    pose_end_ = std::max(pose_end_, e.offset + numel);
+    count += numel;
+  }
+  // Views start 256-byte aligned: extend the range over the padding up to the next entry.
+  pose_end_ = std::min((pose_end_ + 63) / 64 * 64, params_.trainable_elems());
+  for (const auto& e : params_.entries())
+    if (e.trainable && e.name.rfind("pose", 0) != 0 && e.offset >= pose_begin_ && e.offset < pose_end_)
+      fail("parameter ", e.name, " lies inside the pose networks' range of the parameter arena");
 }
 
 Trainer::~Trainer() = default;
@@ -73,8 +90,21 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
   ops::AdamParams ap;
   ap.lr = static_cast<float>(st_.lr);
   Recorder rec(dev_);
-  ops::adam_step(rec, params_.values().view(0, {n}), grads, params_.adam_m().view(0, {n}), params_.adam_v().view(0, {n}),
-                 st_.step + 1, ap, cfg_.max_grad_norm > 0 ? norm_result_ : Tensor{});
+  auto adam = [&](int64_t b, int64_t e, double lr) {
+    if (e <= b) return;
+    ops::AdamParams q = ap;
+    q.lr = lr;
+    ops::adam_step(rec, params_.values().view(b, {e - b}), params_.grads().view(b, {e - b}),
+                   params_.adam_m().view(b, {e - b}), params_.adam_v().view(b, {e - b}), st_.step + 1, q,
+                   cfg_.max_grad_norm > 0 ? norm_result_ : Tensor{});
+  };
+  if (cfg_.pose_lr_scale == 1.0f || pose_end_ <= pose_begin_) {
+    adam(0, n, ap.lr);
+  } else {
+    adam(0, pose_begin_, ap.lr);
+    adam(pose_begin_, pose_end_, ap.lr * cfg_.pose_lr_scale);
+    adam(pose_end_, n, ap.lr);
+  }
   rec.run();
   ++st_.step;
   return out;

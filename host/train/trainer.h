@@ -28,6 +28,11 @@ struct TrainConfig {
   double minutes = 0;        // stop after this much training time in this run (0: no limit)
   int epochs = 20;           // stop after this many epochs
   float lr = 2e-4f;
+  // The pose networks' learning rate is lr times this. The warp sees mean-normalised depth,
+  // so the translation must grow from ~0.01 v at initialisation to ~0.04 (0.8 m per frame over
+  // a ~20 m mean depth) by training the pose networks alone. (Measured on one batch: 10x did
+  // not make it grow faster in 20 steps; a knob for experiments, default off.)
+  float pose_lr_scale = 1.0f;
   float max_grad_norm = 0;   // clip the global gradient norm (0: no clipping)
   int val_every = 200;       // steps between validations
   int val_batches = 4;
@@ -82,6 +87,7 @@ class Trainer {
   std::unique_ptr<model::TrainModel> model_;
   TrainState st_;
   Tensor norm_result_;
+  int64_t pose_begin_ = 0, pose_end_ = 0;  // the pose networks' range of the parameter arena
 };
 
 }  // namespace vkdba::train
