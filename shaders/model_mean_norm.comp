@@ -1,7 +1,7 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
 // Per-image mean normalisation of a depth map (the spec's "D divided by its per-image mean"):
-// one workgroup per image b of n values: m_b = mean(x_b), y = x / m_b, saved m_b.
+// one workgroup per image b of n values: m_b = mean(x_b) + 1e-7, y = x / m_b, saved m_b.
 // Backward (variant bwd): gx += (gy - mean(gy * y)) / m_b.
 //! variant bwd -DBACKWARD=1
 #extension GL_KHR_shader_subgroup_arithmetic : enable
@@ -39,7 +39,9 @@ void main() {
   float acc = 0.0;
 #ifndef BACKWARD
   for (uint i = t; i < p.n; i += 256) acc += texelFetch(X, int(base + i)).x;
-  const float m = block_sum(acc) / float(p.n);
+  // + 1e-7 (Monodepth2's norm_disp): a saturated all-zero disparity gives 0, not NaN; the
+  // saved mean includes it, so the backward's formula is unchanged.
+  const float m = block_sum(acc) / float(p.n) + 1e-7;
   const float inv = 1.0 / m;
   for (uint i = t; i < p.n; i += 256) y[base + i] = texelFetch(X, int(base + i)).x * inv;
   if (t == 0) mean[b] = m;
