@@ -43,6 +43,7 @@ options:
   --batch N            batch size (default 4)
   --lr X               Adam learning rate (default 2e-4)
   --pose-lr-scale X    the pose networks' learning rate is lr times X (default 1)
+  --max-depth X        depth of disparity 0 (default 100, Monodepth2's)
   --seed N             seed of initialisation, data order and augmentation (default 0)
   --resume             continue from the run's checkpoint
   --checkpoint-every N steps between checkpoints (default 100)
@@ -60,7 +61,7 @@ options:
 struct Args {
   std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out;
   int64_t steps = 0, profile_step = -1, max_images = -1;
-  double minutes = -1, lr = 2e-4, pose_lr_scale = 1;
+  double minutes = -1, lr = 2e-4, pose_lr_scale = 1, max_depth = 100;
   int epochs = 20, batch = 4, checkpoint_every = 100, picture_every = 100, val_every = 200, ba_iterations = 0;
   uint64_t seed = 0;
   bool resume = false, check_ops = false, progress = true;
@@ -96,6 +97,7 @@ static Args parse(int argc, char** argv) {
       else if (f == "--epochs") a.epochs = std::stoi(value("--epochs"));
       else if (f == "--batch") a.batch = std::stoi(value("--batch"));
       else if (f == "--lr") a.lr = std::stod(value("--lr"));
+      else if (f == "--max-depth") a.max_depth = std::stod(value("--max-depth"));
       else if (f == "--pose-lr-scale") a.pose_lr_scale = std::stod(value("--pose-lr-scale"));
       else if (f == "--seed") a.seed = std::stoull(value("--seed"));
       else if (f == "--checkpoint-every") a.checkpoint_every = std::stoi(value("--checkpoint-every"));
@@ -123,6 +125,7 @@ static model::ModelConfig model_config(const Args& a) {
   m.ba = model::parse_ba_mode(a.ba);
   m.batch = a.batch;
   m.seed = a.seed;
+  m.max_depth = static_cast<float>(a.max_depth);
   if (a.ba_iterations > 0) m.ba_options.iterations = a.ba_iterations;
   return m;
 }
