@@ -524,10 +524,10 @@ void ba_bilinear_up_adjoint(const Vec& gy, int B, int h, int w, int H, int W, Ve
       }
 }
 
-double ba_mlp_forward(const Vec& P, int C, const double* m, double lambda_min) {
+// The MLP's hidden activations and its pre-ReLU output z; forward and backward share it.
+static double mlp_hidden(const Vec& P, int C, const double* m, double* h1, double* h2) {
   BAMlpLayout l(C);
   const int Hd = kBAHidden;
-  double h1[kBAHidden], h2[kBAHidden];
   for (int o = 0; o < Hd; ++o) {
     double v = P[l.b0 + o];
     for (int c = 0; c < C; ++c) v += P[l.w0 + o * C + c] * m[c];
@@ -540,7 +540,12 @@ double ba_mlp_forward(const Vec& P, int C, const double* m, double lambda_min) {
   }
   double z = P[l.b2];
   for (int c = 0; c < Hd; ++c) z += P[l.w2 + c] * h2[c];
-  return std::max(z, 0.0) + lambda_min;
+  return z;
+}
+
+double ba_mlp_forward(const Vec& P, int C, const double* m, double lambda_min) {
+  double h1[kBAHidden], h2[kBAHidden];
+  return std::max(mlp_hidden(P, C, m, h1, h2), 0.0) + lambda_min;
 }
 
 void ba_mlp_backward(const Vec& P, int C, const double* m, double g_lambda, Vec& G, double* g_m) {
@@ -548,18 +553,7 @@ void ba_mlp_backward(const Vec& P, int C, const double* m, double g_lambda, Vec&
   const int Hd = kBAHidden;
   G.resize(l.total, 0.0);
   double h1[kBAHidden], h2[kBAHidden], g1[kBAHidden], g2[kBAHidden];
-  for (int o = 0; o < Hd; ++o) {
-    double v = P[l.b0 + o];
-    for (int c = 0; c < C; ++c) v += P[l.w0 + o * C + c] * m[c];
-    h1[o] = std::max(v, 0.0);
-  }
-  for (int o = 0; o < Hd; ++o) {
-    double v = P[l.b1 + o];
-    for (int c = 0; c < Hd; ++c) v += P[l.w1 + o * Hd + c] * h1[c];
-    h2[o] = std::max(v, 0.0);
-  }
-  double z = P[l.b2];
-  for (int c = 0; c < Hd; ++c) z += P[l.w2 + c] * h2[c];
+  const double z = mlp_hidden(P, C, m, h1, h2);
   const double gz = z > 0 ? g_lambda : 0.0;
   G[l.b2] += gz;
   for (int c = 0; c < Hd; ++c) {
