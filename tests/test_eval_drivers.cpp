@@ -18,22 +18,14 @@
 #include "host/data/split.h"
 #include "host/data/text.h"
 #include "host/eval/drivers.h"
+#include "tests/support/testing.h"
 
 using namespace vkdba;
 using namespace vkdba::eval;
 namespace fs = std::filesystem;
+using vkdba::testing::TempDir;
 
 namespace {
-
-struct TempDir {
-  fs::path path;
-  explicit TempDir(const std::string& tag)
-      : path(fs::temp_directory_path() / ("vkdba_eval_" + tag + "_" + std::to_string(::getpid()))) {
-    fs::remove_all(path);
-    fs::create_directories(path);
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
 
 constexpr int kH = 60, kW = 200;
 constexpr double kWall = 10.0;

@@ -16,22 +16,13 @@
 #include "host/eval/colormap.h"
 #include "host/eval/depth_io.h"
 #include "host/eval/infer_io.h"
+#include "tests/support/testing.h"
 
 using namespace vkdba::eval;
 namespace fs = std::filesystem;
+using vkdba::testing::TempDir;
 
 namespace {
-
-struct TempDir {
-  fs::path path;
-  explicit TempDir(const std::string& tag)
-      : path(fs::temp_directory_path() / ("vkdba_eval_" + tag + "_" + std::to_string(::getpid()))) {
-    fs::remove_all(path);
-    fs::create_directories(path);
-  }
-  ~TempDir() { fs::remove_all(path); }
-  std::string operator/(const std::string& f) const { return (path / f).string(); }
-};
 
 }  // namespace
 

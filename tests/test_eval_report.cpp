@@ -16,21 +16,13 @@
 #include "host/eval/depth_io.h"
 #include "host/eval/plot.h"
 #include "host/eval/report.h"
+#include "tests/support/testing.h"
 
 using namespace vkdba::eval;
 namespace fs = std::filesystem;
+using vkdba::testing::TempDir;
 
 namespace {
-
-struct TempDir {
-  fs::path path;
-  explicit TempDir(const std::string& tag)
-      : path(fs::temp_directory_path() / ("vkdba_eval_" + tag + "_" + std::to_string(::getpid()))) {
-    fs::remove_all(path);
-    fs::create_directories(path);
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
 
 std::string slurp(const std::string& p) {
   std::ifstream f(p);

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
+#include <unistd.h>
 #include <memory>
 #include <random>
 
@@ -79,6 +81,17 @@ void expect_gradient(const std::function<double(const std::vector<double>&)>& f,
   }
   EXPECT_LE(err / mag, tol) << what << ": worst index " << worst << " analytic " << grad[worst] << " numeric "
                             << num[worst];
+}
+
+TempDir::TempDir(const std::string& tag)
+    : path(std::filesystem::temp_directory_path() / ("vkdba_" + tag + "_" + std::to_string(::getpid()))) {
+  std::filesystem::remove_all(path);
+  std::filesystem::create_directories(path);
+}
+
+TempDir::~TempDir() {
+  std::error_code ec;
+  std::filesystem::remove_all(path, ec);
 }
 
 std::string test_data(const std::string& name) {

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cstdint>
+#include <filesystem>
 #include <functional>
 #include <span>
 #include <string>
@@ -39,6 +40,15 @@ std::vector<double> numeric_gradient(const std::function<double(const std::vecto
 // Checks the analytic gradient `grad` of f against central differences, scaled.
 void expect_gradient(const std::function<double(const std::vector<double>&)>& f, const std::vector<double>& x,
                      const std::vector<double>& grad, double tol = 1e-6, double h = 1e-6, const std::string& what = "");
+
+// A fresh folder under the system temp dir, removed on destruction. Named per process: ctest
+// runs a file's twins (default and subgroup-size-4) at the same time.
+struct TempDir {
+  std::filesystem::path path;
+  explicit TempDir(const std::string& tag);
+  ~TempDir();
+  std::string operator/(const std::string& f) const { return (path / f).string(); }
+};
 
 // Path of a file under tests/data (the VKDBA_TEST_DATA environment variable).
 std::string test_data(const std::string& name);
