@@ -85,9 +85,9 @@ Tensor transpose_weight(Recorder& rec, Arena* arena, const Tensor& w, const Geom
                         const std::string& lbl) {
   const int R = flip ? g.K : g.C;
   Tensor t = temp(rec, arena, {int64_t(R) * g.KH * g.KW * Mp}, flip ? "conv2d.w_flipped" : "conv2d.w_gemm");
-  struct { int K, C, KH, KW, Mp; } pc{g.K, g.C, g.KH, g.KW, Mp};
-  rec.dispatch("conv2d_wtrans", {texel(w), out(t)}, pc, groups_1d(rec.device(), t.numel(), 256), {flip ? 1u : 0u},
-               {0, 4.0 * (w.numel() + t.numel()), lbl});
+  struct { int K, C, Mp4; } pc{g.K, g.C, Mp / 4};
+  rec.dispatch("conv2d_wtrans", {texel(w), out(t)}, pc, groups_1d(rec.device(), uint64_t(R) * Mp / 4, 64),
+               {flip ? 1u : 0u, uint32_t(g.KH * g.KW)}, {0, 4.0 * (w.numel() + t.numel()), lbl});
   return t;
 }
 
@@ -104,6 +104,9 @@ GemmTiles gemm_tiles(const Device& dev, int rows_out, int OW, int M, int KW) {
   t.tm = std::max<uint32_t>(4, pow2_at_least(M, wide ? 4 : 8));
   const int w8 = (OW + 7) / 8 * 8, w4 = (OW + 3) / 4 * 4;
   if (wide || w8 > w4) t.tn = 4;  // 4 runs about as fast as 8: avoid any padding waste
+  // A row of at most 8 pixels is one tile of exactly its width (no aligned start to keep): the
+  // 2x6 deep layers computed 8 pixels for 6 at TN = 4.
+  if (!wide && OW <= 8) t.tn = uint32_t(OW);
   t.xt = (OW + int(t.tn) - 1) / int(t.tn);
   const uint64_t need = uint64_t(rows_out) * t.xt;
   while (t.wg > 8 && t.wg / 2 >= need) t.wg /= 2;

@@ -10,7 +10,7 @@
 #include "common.glsl"
 layout(local_size_x_id = 0) in;
 layout(constant_id = 1) const uint TM = 16;  // multiple of 4
-layout(constant_id = 2) const uint TN = 8;   // multiple of 4
+layout(constant_id = 2) const uint TN = 8;   // a multiple of 4, or the whole row (one tile per row)
 layout(constant_id = 3) const int KH = 3;
 layout(constant_id = 4) const int KW = 3;
 layout(constant_id = 5) const int S = 1;
