@@ -43,7 +43,15 @@ BALevelOp::BALevelOp(Device& dev, int b, int s, int c, int h, int w, const BAOpt
     }
   }
   lambda_ = make_tensor(dev, {B, it}, "ba.lambda");
-  pix_ = make_tensor(dev, {B, N, 2 + n_}, "ba.pix");
+  Tensor scratch;
+  for (int k = 0; k < it; ++k) {
+    if (o.differentiated(k)) {
+      pix_.push_back(make_tensor(dev, {B, N, 2 + n_}, "ba.pix" + std::to_string(k)));
+    } else {
+      if (!scratch.defined()) scratch = make_tensor(dev, {B, N, 2 + n_}, "ba.pix");
+      pix_.push_back(scratch);
+    }
+  }
   part_ = make_tensor(dev, {B, G_, K1_}, "ba.part");
   part2_ = make_tensor(dev, {B, G_, std::max(K2_, 12u * S)}, "ba.part2");
 }
@@ -85,27 +93,23 @@ static std::string shape_label(int B, int S, int C, int H, int W) {
          std::to_string(W);
 }
 
-void BALevelOp::accumulate(Recorder& rec, const Tensor& d, const Tensor& T, const Tensor& tot, const Tensor& lam,
-                           int k, bool mlp, bool reduce) {
+void BALevelOp::accumulate(Recorder& rec, const Tensor& d, const Tensor& T, const Tensor& pix, const Tensor& tot,
+                           int k, bool final_cost) {
   const double pairs = static_cast<double>(B) * S * H * W, cp = pairs * C;
   const std::string lbl = shape_label(B, S, C, H, W);
   const int64_t per = static_cast<int64_t>(S) * C * H * W * 4;
   for (auto [b0, nb] : batch_chunks(dev_, B, per * 4)) {
     Push pu = push(k);
     pu.b0 = b0;
-    rec.dispatch("ba_accum", {texel4(fg_.view(b0 * per, {nb * per})), texel(ft_), in(K_), in(d), in(T), out(pix_), out(part_)},
-                 pu, {G_, static_cast<uint32_t>(nb), 1}, {static_cast<uint32_t>(S), static_cast<uint32_t>(C)},
-                 {cp * 110 * nb / B, (cp * 20 + pix_.bytes() + part_.bytes()) * nb / B, lbl});
+    rec.dispatch(final_cost ? "ba_accum_cost" : "ba_accum",
+                 {texel4(fg_.view(b0 * per, {nb * per})), texel(ft_), in(K_), in(d), in(T), out(pix), out(part_)}, pu,
+                 {G_, static_cast<uint32_t>(nb), 1}, {static_cast<uint32_t>(S), static_cast<uint32_t>(C)},
+                 {cp * (final_cost ? 12 : 110) * nb / B, (cp * 20 + (final_cost ? 0 : pix.bytes()) + part_.bytes()) * nb / B, lbl});
   }
-  if (!reduce) return;
-  if (!mlp) {
-    rec.dispatch("ba_reduce", {in(part_), in(mlp_), out(tot), out(lam)}, push(k), {static_cast<uint32_t>(B), 1, 1},
-                 {static_cast<uint32_t>(S), static_cast<uint32_t>(C), 0u}, {0, part_.bytes() * 1.0, lbl});
-    return;
-  }
-  rec.dispatch("ba_reduce", {in(part_), in(mlp_), out(tot), out(lam)}, push(k), {static_cast<uint32_t>(B), 1, 1},
-               {static_cast<uint32_t>(S), static_cast<uint32_t>(C), 1u},
-               {2.0 * B * (128.0 * C + 128 * 128 + 128), part_.bytes() + mlp_.bytes() * 1.0, lbl});
+  const uint32_t mlp = final_cost ? 0u : 1u;
+  rec.dispatch("ba_reduce", {in(part_), in(mlp_), out(tot), out(lambda_)}, push(k), {static_cast<uint32_t>(B), 1, 1},
+               {static_cast<uint32_t>(S), static_cast<uint32_t>(C), mlp},
+               {mlp * 2.0 * B * (128.0 * C + 128 * 128 + 128), part_.bytes() + mlp * mlp_.bytes() * 1.0, lbl});
 }
 
 void BALevelOp::forward(Recorder& rec, const Tensor& ft, const Tensor& fs, const Tensor& d_init,
@@ -136,18 +140,19 @@ void BALevelOp::forward(Recorder& rec, const Tensor& ft, const Tensor& fs, const
   const uint32_t Bu = static_cast<uint32_t>(B);
   const double pix = static_cast<double>(B) * N;
   for (int k = 0; k < opts.iterations; ++k) {
-    accumulate(rec, d_[k], T_[k], tot_[k], lambda_, k, true, true);
-    rec.dispatch("ba_schur", {in(pix_), in(d_[k]), in(d_[0]), in(tot_[k]), in(lambda_), out(part2_)}, push(k),
-                 {G_, Bu, 1}, spec_, {pix * 3.0 * K2_, pix_.bytes() + part2_.bytes() * 1.0, lbl});
+    const Tensor& pix_k = pix_[k];
+    accumulate(rec, d_[k], T_[k], pix_k, tot_[k], k, false);
+    rec.dispatch("ba_schur", {in(pix_k), in(d_[k]), in(d_[0]), in(tot_[k]), in(lambda_), out(part2_)}, push(k),
+                 {G_, Bu, 1}, spec_, {pix * 3.0 * K2_, pix_k.bytes() + part2_.bytes() * 1.0, lbl});
     rec.dispatch("ba_solve",
                  {in(part2_), in(tot_[k]), in(lambda_), in(T_[k]), out(T_[k + 1]), out(L_[k]), out(dxi_[k])}, push(k),
                  {Bu, 1, 1}, spec_, {B * (n_ * n_ * n_ / 3.0 + 200), part2_.bytes() * 1.0, lbl});
     rec.dispatch("ba_update",
-                 {in(pix_), in(d_[k]), in(d_[0]), in(tot_[k]), in(lambda_), in(dxi_[k]), out(d_[k + 1])}, push(k),
-                 {G_, Bu, 1}, spec_, {pix * 2.0 * (n_ + 6), pix_.bytes() + 12.0 * pix, lbl});
+                 {in(pix_k), in(d_[k]), in(d_[0]), in(tot_[k]), in(lambda_), in(dxi_[k]), out(d_[k + 1])}, push(k),
+                 {G_, Bu, 1}, spec_, {pix * 2.0 * (n_ + 6), pix_k.bytes() + 12.0 * pix, lbl});
   }
-  // The final state's cost, for diagnostics (cost(iterations)).
-  accumulate(rec, d_[opts.iterations], T_[opts.iterations], tot_[opts.iterations], lambda_, 0, false, true);
+  // The final state's cost and count, for diagnostics (cost(iterations)): no J, h, e, w.
+  accumulate(rec, d_[opts.iterations], T_[opts.iterations], pix_[0], tot_[opts.iterations], 0, true);
   copy(rec, d_[opts.iterations], d_out);
   copy(rec, T_[opts.iterations], T_out);
 }
@@ -166,9 +171,11 @@ std::vector<float> BALevelOp::count(int k) const {
 }
 
 uint64_t BALevelOp::state_bytes() const {
-  uint64_t s = fg_.bytes() + pix_.bytes() + part_.bytes() + part2_.bytes() + lambda_.bytes();
+  uint64_t s = fg_.bytes() + part_.bytes() + part2_.bytes() + lambda_.bytes();
   for (auto* v : {&d_, &T_, &L_, &dxi_, &tot_})
     for (const Tensor& t : *v) s += t.bytes();
+  for (size_t k = 0; k < pix_.size(); ++k)  // the shared scratch counted once
+    if (k == 0 || pix_[k].buf != pix_[k - 1].buf) s += pix_[k].bytes();
   return s;
 }
 
@@ -214,19 +221,19 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
       cur = nx;
       continue;
     }
-    accumulate(rec, d_[k], T_[k], tot_[k], lambda_, k, false, /*reduce=*/false);
+    const Tensor& pix_k = pix_[k];  // h, e, w stored by the forward
     rec.dispatch("ba_bwd_step",
-                 {in(pix_), in(d_[k]), in(d_[0]), in(tot_[k]), in(lambda_), in(dxi_[k]), in(gd[cur]), out(gd[nx]),
+                 {in(pix_k), in(d_[k]), in(d_[0]), in(tot_[k]), in(lambda_), in(dxi_[k]), in(gd[cur]), out(gd[nx]),
                   out(gdd), out(part3)},
-                 push(k), {G_, Bu, 1}, spec_, {pix * 4.0 * n_, pix_.bytes() + 16.0 * pix, lbl});
+                 push(k), {G_, Bu, 1}, spec_, {pix * 4.0 * n_, pix_k.bytes() + 16.0 * pix, lbl});
     rec.dispatch("ba_bwd_solve",
                  {in(part3), in(dxi_[k]), in(L_[k]), in(T_[k]), in(gT[cur]), in(tot_[k]), in(lambda_), out(gT[nx]),
                   out(y), out(gM), out(glamH)},
                  push(k), {Bu, 1, 1}, {static_cast<uint32_t>(S), 0u}, {B * (2.0 * n_ * n_ + 600), part3.bytes() * 1.0, lbl});
     rec.dispatch("ba_bwd_schur",
-                 {in(pix_), in(d_[k]), in(d_[0]), in(tot_[k]), in(lambda_), in(dxi_[k]), in(y), in(gM), in(gdd),
+                 {in(pix_k), in(d_[k]), in(d_[0]), in(tot_[k]), in(lambda_), in(dxi_[k]), in(y), in(gM), in(gdd),
                   inout(gd[nx]), inout(gd0), out(gpix), out(part3)},
-                 push(k), {G_, Bu, 1}, spec_, {pix * (2.0 * n_ * n_ + 10 * n_), 2.0 * pix_.bytes() + 16.0 * pix, lbl});
+                 push(k), {G_, Bu, 1}, spec_, {pix * (2.0 * n_ * n_ + 10 * n_), 2.0 * pix_k.bytes() + 16.0 * pix, lbl});
     rec.dispatch("ba_bwd_mlp",
                  {in(part3), in(glamH), in(tot_[k]), in(mlp_), inout(g_mlp), out(gm), out(ghbar)}, push(k), {1, 1, 1},
                  spec_, {B * 6.0 * (128.0 * C + 128 * 128), 3.0 * mlp_.bytes() * B, lbl});

@@ -4,8 +4,8 @@
 //
 // BALevelOp runs the fixed Levenberg-Marquardt steps of one pyramid level and differentiates
 // them; BALayer composes the levels coarse to fine with the depth correction carried between
-// them. Both keep per step only d, T, lambda, the Cholesky factor of M and the step dxi; the
-// backward recomputes residuals and Jacobians from that state. Inputs given to forward must stay
+// them. Both keep per step only d, T, lambda, the Cholesky factor of M, the step dxi and the
+// per-pixel h, e, w (2 + 6S floats); the backward recomputes J from that state. Inputs given to forward must stay
 // unchanged until backward has been recorded and run.
 #include <memory>
 #include <vector>
@@ -42,13 +42,15 @@ class BALevelOp {
  private:
   struct Push;
   Push push(int k) const;
-  void accumulate(Recorder& rec, const Tensor& d, const Tensor& T, const Tensor& tot, const Tensor& lam, int k,
-                  bool mlp, bool reduce);
+  void accumulate(Recorder& rec, const Tensor& d, const Tensor& T, const Tensor& pix, const Tensor& tot, int k,
+                  bool final_cost);
   Device& dev_;
   uint32_t G_ = 0, K1_ = 0, K2_ = 0, n_ = 0;
   std::vector<uint32_t> spec_;
-  Tensor fg_, pix_, part_, part2_, lambda_;
-  std::vector<Tensor> d_, T_, L_, dxi_, tot_;
+  Tensor fg_, part_, part2_, lambda_;
+  // pix_[k]: step k's per-pixel h, e, w, kept for the backward (steps it does not differentiate
+  // share one scratch).
+  std::vector<Tensor> d_, T_, L_, dxi_, tot_, pix_;
   // Set by forward for backward.
   Tensor ft_, fs_, K_, mlp_;
   float sx_ = 1, sy_ = 1;

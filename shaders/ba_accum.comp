@@ -1,14 +1,19 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
+//! variant cost -DCOST_ONLY=1
 // One pass per level and step: residuals and Jacobians of every (pixel, source) pair, fused with
 // the accumulation of the normal-equation blocks. Each invocation owns one pixel: it writes
 // h_p, e_p, w_p and adds its share of H_ss, g_s, sum |r|, count, sum h and cost into its
 // workgroup's partial sums (subgroup sums, then one row per subgroup in shared memory).
-// J is never stored.
+// J is never stored. COST_ONLY (the final state's diagnostics): only count and cost, no J, no
+// h, e, w; the other totals are 0.
 #extension GL_KHR_shader_subgroup_arithmetic : enable
 #extension GL_KHR_shader_subgroup_basic : enable
 #include "common.glsl"
 #include "ba_common.glsl"
+#ifndef COST_ONLY
+#define COST_ONLY 0
+#endif
 layout(local_size_x = 64) in;
 layout(constant_id = 0) const uint S = 2;
 layout(constant_id = 1) const uint CMAX = 64;
@@ -52,6 +57,12 @@ void main() {
       vec3 val, du, dv;
       ba_sample(fg, base + int(c * N), int(p.W), G, val, du, dv);
       const float r = m * (val.x - texelFetch(ft, int((b * p.C + c) * N + pp)).x);
+#if COST_ONLY
+      cost += r * r;
+    }
+    for (int k = 0; k < 27; ++k)
+      if (subgroupElect()) sh[row + 27 * s + k] = 0.0;
+#else
       const vec3 Jt = m * (val.y * G.P0 + val.z * G.P1);
       const vec3 Jr = cross(G.X, Jt);
       const float Jd = dot(Jt, G.a);
@@ -88,13 +99,16 @@ void main() {
       if (subgroupElect()) sh[row + 27 * s + 21 + k] = v;
       w[6 * s + k] = ws[k];
     }
+#endif
   }
+#if !COST_ONLY
   if (live) {
     const uint o = (b * N + pp) * BA_NP;
     pix[o] = h;
     pix[o + 1] = e;
     for (uint k = 0; k < 6 * S; ++k) pix[o + 2 + k] = w[k];
   }
+#endif
   const float vc = subgroupAdd(cnt), vh = subgroupAdd(h), vq = subgroupAdd(cost);
   if (subgroupElect()) {
     sh[row + BA_CNT] = vc;
