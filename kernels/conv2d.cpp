@@ -1,6 +1,7 @@
 #include "kernels/conv2d.h"
 
 #include <algorithm>
+#include <cstdint>
 
 namespace vkdba::ops {
 
@@ -71,9 +72,9 @@ Tensor temp(Recorder& rec, Arena* arena, const Shape& s, const std::string& name
 // A padded copy of src [NC, H, W] as [NC, Hp, 4*Wp4] (conv2d_stage): reflection or zero padding
 // `pad` on each side, zeros beyond.
 Tensor stage(Recorder& rec, Arena* arena, const Tensor& src, int NC, int H, int W, int pad, bool reflect, int Hp,
-             int Wp4, const std::string& name, const std::string& lbl) {
+             int Wp4, const std::string& name, const std::string& lbl, int padx = INT32_MIN) {
   Tensor t = temp(rec, arena, {int64_t(NC), Hp, 4 * int64_t(Wp4)}, name);
-  struct { int NC, H, W, Hp, Wp4, pad; } pc{NC, H, W, Hp, Wp4, pad};
+  struct { int NC, H, W, Hp, Wp4, pad, padx; } pc{NC, H, W, Hp, Wp4, pad, padx == INT32_MIN ? pad : padx};
   rec.dispatch("conv2d_stage", {texel(src), out(t)}, pc, groups_1d(rec.device(), t.numel() / 4, 256),
                {reflect ? 1u : 0u}, {0, 4.0 * (src.numel() + t.numel()), lbl});
   return t;
@@ -81,13 +82,16 @@ Tensor stage(Recorder& rec, Arena* arena, const Tensor& src, int NC, int H, int 
 
 // The weight in GEMM layout [R, KH, KW, Mp] (conv2d_wtrans), Mp a whole number of row tiles;
 // flip: the input-gradient form.
+// phase (ry, rx, Ty, Tx): the flipped Ty x Tx sub-kernel of one phase of a stride-S input gradient.
+struct Phase { int ry, rx, Ty, Tx; };
 Tensor transpose_weight(Recorder& rec, Arena* arena, const Tensor& w, const Geometry& g, bool flip, int Mp,
-                        const std::string& lbl) {
-  const int R = flip ? g.K : g.C;
-  Tensor t = temp(rec, arena, {int64_t(R) * g.KH * g.KW * Mp}, flip ? "conv2d.w_flipped" : "conv2d.w_gemm");
-  struct { int K, C, Mp4; } pc{g.K, g.C, Mp / 4};
+                        const std::string& lbl, const Phase* ph = nullptr) {
+  const int R = flip ? g.K : g.C, taps = ph ? ph->Ty * ph->Tx : g.KH * g.KW;
+  Tensor t = temp(rec, arena, {int64_t(R) * taps * Mp}, flip ? "conv2d.w_flipped" : "conv2d.w_gemm");
+  struct { int K, C, Mp4, KH, KW, ry, rx, Tx, S; } pc{g.K, g.C, Mp / 4, g.KH, g.KW, ph ? ph->ry : 0, ph ? ph->rx : 0,
+                                                     ph ? ph->Tx : 0, g.S};
   rec.dispatch("conv2d_wtrans", {texel(w), out(t)}, pc, groups_1d(rec.device(), uint64_t(R) * Mp / 4, 64),
-               {flip ? 1u : 0u, uint32_t(g.KH * g.KW)}, {0, 4.0 * (w.numel() + t.numel()), lbl});
+               {ph ? 2u : flip ? 1u : 0u, uint32_t(taps)}, {0, 4.0 * (w.numel() + t.numel()), lbl});
   return t;
 }
 
@@ -122,11 +126,15 @@ int gemm_width4(const GemmTiles& t, int S, int KW) {
 // One conv2d_gemm dispatch: out [N, M, OH, OW] (+)= conv(Xp [N, R, Hp, 4*Wp4], WT).
 // mode 0: y = conv + bias; 1: y += conv; 2: y is the reflection-padded grid (pad `pado`) of
 // the input gradient: cells inside the image are added to *dx, the border cells written to y.
+// `place` (modes 0 and 1): where the OH x OW grid lands in y, {OY0, OYS, OX0, OXS, YH, YW}.
+struct Place { int oy0, oys, ox0, oxs, yh, yw; };
 void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y, int N, int R, int M,
           int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t, uint32_t mode, double flops,
-          const std::string& lbl, const Tensor* dx = nullptr, int pado = 0) {
+          const std::string& lbl, const Tensor* dx = nullptr, int pado = 0, const Place* place = nullptr) {
   const int Mp4 = int(ceil_div(M, t.tm) * t.tm / 4);  // the weight's rows, padded to whole tiles
-  struct { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT; } pc{N, R, M, OH, OW, Hp, Wp4, Mp4, t.xt};
+  const Place pl = place ? *place : Place{0, 1, 0, 1, OH, OW};
+  struct { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW; } pc{
+      N, R, M, OH, OW, Hp, Wp4, Mp4, t.xt, pl.oy0, pl.oys, pl.ox0, pl.oxs, pl.yh, pl.yw};
   Groups grid{ceil_div(uint64_t(N) * OH * t.xt, t.wg), ceil_div(M, t.tm), 1};
   // Binding 4 is only written in mode 2; otherwise it is bound to the bias/weight (read-only).
   rec.dispatch("conv2d_gemm",
@@ -174,7 +182,49 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     const int GH = g.reflect ? g.H + 2 * g.pad : g.H, GW = g.reflect ? g.W + 2 * g.pad : g.W;
     Tensor gpad = g.reflect ? temp(rec, arena, {g.N, g.C, GH, GW}, "conv2d.dx_padded") : dx;
     const bool gemm_path = g.S == 1 && g.KH == g.KW;
-    if (gemm_path) {
+    // Strided, zero padding: each of the S x S phases of dx (input pixels whose padded
+    // coordinate is (ry, rx) mod S) is a stride-1 convolution of dy with a Ty x Tx sub-kernel,
+    // run through the same GEMM (4 dispatches for S = 2) instead of the scalar-fetch gather.
+    const bool phase_path = g.S > 1 && !g.reflect && g.S <= 2;
+    if (phase_path) {
+      struct Ph { Phase ph; int iy0, ix0, Ha, Wa, pady, padx; GemmTiles t; int Ws4; };
+      std::vector<Ph> phs;
+      int Hs = 1, Ws4 = 1;
+      for (int ry = 0; ry < g.S; ++ry)
+        for (int rx = 0; rx < g.S; ++rx) {
+          Ph q{};
+          q.ph = {ry, rx, (g.KH - ry + g.S - 1) / g.S, (g.KW - rx + g.S - 1) / g.S};
+          // The phase's input pixels: iy = iy0 + S*a (a < Ha); (iy + pad - ry) / S = u0 + a.
+          q.iy0 = ((ry - g.pad) % g.S + g.S) % g.S, q.ix0 = ((rx - g.pad) % g.S + g.S) % g.S;
+          q.Ha = q.iy0 < g.H ? (g.H - q.iy0 + g.S - 1) / g.S : 0;
+          q.Wa = q.ix0 < g.W ? (g.W - q.ix0 + g.S - 1) / g.S : 0;
+          if (q.ph.Ty < 1 || q.ph.Tx < 1 || q.Ha < 1 || q.Wa < 1) continue;  // no tap reaches this phase
+          // dy staged so that GEMM cell (a, b) tap (i, j) reads dy[u0 + a - (T-1) + i]: zero
+          // outside dy; the offset T-1-u0 may be negative (the copy starts inside dy).
+          q.pady = q.ph.Ty - 1 - (q.iy0 + g.pad - ry) / g.S;
+          q.padx = q.ph.Tx - 1 - (q.ix0 + g.pad - rx) / g.S;
+          q.t = gemm_tiles(rec.device(), g.N * q.Ha, q.Wa, g.C, q.ph.Tx);
+          q.Ws4 = gemm_width4(q.t, 1, q.ph.Tx);
+          Hs = std::max(Hs, q.Ha + q.ph.Ty - 1), Ws4 = std::max(Ws4, q.Ws4);
+          phs.push_back(q);
+        }
+      // The offsets agree across phases for every kernel tried (they are ceil((K - pad - 1) / S)
+      // rounded alike); one staged dy then serves all phases.
+      Tensor shared;
+      for (const Ph& q : phs) {
+        const bool same = q.pady == phs[0].pady && q.padx == phs[0].padx;
+        Tensor dyp = same && shared.defined() ? shared
+                     : stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, q.pady, false, same ? Hs : q.Ha + q.ph.Ty - 1,
+                             same ? Ws4 : q.Ws4, "conv2d.dy_phase", lbl, q.padx);
+        if (same) shared = dyp;
+        const int hs = same ? Hs : q.Ha + q.ph.Ty - 1, ws4 = same ? Ws4 : q.Ws4;
+        Tensor wt = transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, q.t.tm) * q.t.tm), lbl, &q.ph);
+        const Place pl{q.iy0, g.S, q.ix0, g.S, g.H, g.W};
+        const double f = 2.0 * g.N * q.Ha * q.Wa * g.C * g.K * q.ph.Ty * q.ph.Tx;
+        gemm(rec, dyp, wt, nullptr, dx, g.N, g.K, g.C, q.Ha, q.Wa, hs, ws4, q.ph.Ty, q.ph.Tx, 1, q.t, 1, f, lbl, nullptr, 0,
+             &pl);
+      }
+    } else if (gemm_path) {
       // Stride 1: the input gradient (over the padded grid for reflection) is the convolution of
       // dy, zero-padded by KH-1-pad (KH-1 for the padded grid), with the kernel rotated by 180
       // degrees and its channel roles swapped: the same GEMM as the forward.
@@ -199,7 +249,7 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
       Cost cost{flops, 4.0 * (dy.numel() + w.numel() + 2 * dx.numel()), lbl};
       rec.dispatch("conv2d_bwd_input", {texel(dy), texel4(wt), g.reflect ? out(gpad) : inout(dx)}, pc, grid, spec, cost);
     }
-    if (g.reflect) {
+    if (g.reflect && !phase_path) {
       // The gemm path left only the border cells to fold: visit the pad+1 frame of the image.
       const bool all = !gemm_path;
       const int BY = all ? g.H : std::min(g.H, 2 * (g.pad + 1)), BX = all ? g.W : std::min(g.W, 2 * (g.pad + 1));

@@ -25,7 +25,9 @@ layout(std430, binding = 3) buffer Y { float y[]; };
 // image are added to DX [N, M, OH-2*PADO, OW-2*PADO] directly, border cells are written to Y,
 // which conv2d_bwd_fold then folds onto the pixels they mirror to (no full-grid pass).
 layout(std430, binding = 4) buffer DX { float dx[]; };
-layout(push_constant) uniform P { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT; } p;
+// ACCUM 0/1: output cell (oy, ox) of the GEMM's OH x OW grid goes to row OY0 + OYS*oy, column
+// OX0 + OXS*ox of y [N, M, YH, YW] (one phase of a strided input gradient; 0, 1, OH, OW otherwise).
+layout(push_constant) uniform P { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW; } p;
 
 const uint TM4 = TM / 4;
 const int NF = (S * (int(TN) - 1) + KW + 3) / 4;
@@ -66,6 +68,7 @@ void main() {
       if (m >= p.M) break;
       const float bv = BIAS != 0 ? texelFetch(Bias, m).x : 0.0;
       const int obase = ((n * p.M + m) * p.OH + oy) * p.OW;
+      const int ybase = ((n * p.M + m) * p.YH + p.OY0 + p.OYS * oy) * p.YW + p.OX0;
       for (uint j = 0; j < TN; ++j) {
         const int ox = ox0 + int(j);
         if (ox >= p.OW) break;
@@ -74,9 +77,9 @@ void main() {
           if (iy >= 0 && iy < H && ix >= 0 && ix < W) dx[((n * p.M + m) * H + iy) * W + ix] += acc[j][i][c];
           else y[obase + ox] = acc[j][i][c];
         } else if (ACCUM == 1) {
-          y[obase + ox] += acc[j][i][c];
+          y[ybase + p.OXS * ox] += acc[j][i][c];
         } else {
-          y[obase + ox] = acc[j][i][c] + bv;
+          y[ybase + p.OXS * ox] = acc[j][i][c] + bv;
         }
       }
     }

@@ -9,7 +9,9 @@ layout(local_size_x = 256) in;
 layout(constant_id = 0) const uint REFLECT = 0;
 layout(binding = 0) uniform samplerBuffer X;
 layout(std430, binding = 1) writeonly buffer Y { vec4 y[]; };
-layout(push_constant) uniform P { int NC, H, W, Hp, Wp4, pad; } p;
+// padx: the left padding when it differs from the top (a phase of a strided input gradient; may
+// be negative: the copy starts inside the source).
+layout(push_constant) uniform P { int NC, H, W, Hp, Wp4, pad, padx; } p;
 
 int mirror(int i, int n) { return i < 0 ? -i : (i >= n ? 2 * n - 2 - i : i); }
 
@@ -29,7 +31,7 @@ void main() {
   if (rowok) {
     int base = (nc * p.H + iy) * p.W;
     for (int k = 0; k < 4; ++k) {
-      int ix = x4 * 4 + k - p.pad;
+      int ix = x4 * 4 + k - p.padx;
       bool ok = ix >= 0 && ix < p.W;
       if (REFLECT != 0 && ix >= -p.pad && ix < p.W + p.pad) {
         ix = mirror(ix, p.W);

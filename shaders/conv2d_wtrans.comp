@@ -5,6 +5,9 @@
 // FLIP=0 (forward): M = K, R = C, out[c][ky][kx][k] = w[k][c][ky][kx].
 // FLIP=1 (input gradient as a convolution of dy): M = C, R = K, the kernel rotated by 180
 // degrees: out[k][ky][kx][c] = w[k][c][KH-1-ky][KW-1-kx].
+// FLIP=2 (one phase (ry, rx) of a stride-S input gradient, a stride-1 convolution of dy): the
+// sub-kernel of taps ky = ry + S*i, kx = rx + S*j (Ty x Tx of them), rotated by 180 degrees:
+// out[k][ty][tx][c] = w[k][c][ry + S*(Ty-1-ty)][rx + S*(Tx-1-tx)]; KHW = Ty*Tx.
 // One invocation writes the 4 rows m..m+3 of one r for all taps as vec4s: one index division per
 // invocation instead of four per element (scalarised on lavapipe), and each source row of KH*KW
 // taps is read once. Lanes run along the source's contiguous axis (r for FLIP=0, m for FLIP=1).
@@ -14,7 +17,7 @@ layout(constant_id = 0) const uint FLIP = 0;
 layout(constant_id = 1) const int KHW = 9;
 layout(binding = 0) uniform samplerBuffer Wt;
 layout(std430, binding = 1) writeonly buffer O { vec4 o[]; };
-layout(push_constant) uniform P { int K, C, Mp4; } p;
+layout(push_constant) uniform P { int K, C, Mp4, KH, KW, ry, rx, Tx, S; } p;
 
 void main() {
   const int id = int(linear_id());
@@ -26,11 +29,15 @@ void main() {
   int src[4];
   for (int c = 0; c < 4; ++c) {
     const int m = min(m4 * 4 + c, M - 1);
-    src[c] = (FLIP != 0 ? r * p.C + m : m * p.C + r) * KHW;
+    src[c] = (FLIP != 0 ? r * p.C + m : m * p.C + r) * (FLIP == 2 ? p.KH * p.KW : KHW);
   }
   const int valid = M - m4 * 4;
   for (int kk = 0; kk < KHW; ++kk) {
-    const int sk = FLIP != 0 ? KHW - 1 - kk : kk;
+    int sk = FLIP != 0 ? KHW - 1 - kk : kk;
+    if (FLIP == 2) {
+      const int ty = sk / p.Tx, tx = sk - ty * p.Tx;  // already rotated: the source tap index
+      sk = (p.ry + p.S * ty) * p.KW + p.rx + p.S * tx;
+    }
     vec4 v;
     for (int c = 0; c < 4; ++c) v[c] = c < valid ? texelFetch(Wt, src[c] + sk).x : 0.0;
     o[(r * KHW + kk) * p.Mp4 + m4] = v;

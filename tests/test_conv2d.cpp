@@ -66,6 +66,15 @@ static const Case kCases[] = {
     {3, 3, 13, 11, 5, 3, 1, 1, false, true},  // few threads: the weight gradient splits K
     {1, 20, 5, 7, 19, 3, 1, 1, true, true},    // several channel tiles, tiny image
     {3, 7, 13, 11, 1, 3, 1, 1, true, true},    // a 1-channel head: the narrowest tiles
+    // Stride 2, zero padding: the input gradient runs per phase through the GEMM. Even and odd
+    // sizes, pad 0 (the copy of dy starts inside it), phases with no taps (1x1), rows of 1-8
+    // and more than 8 pixels per phase.
+    {2, 5, 8, 12, 6, 3, 2, 1, false, false},   {1, 4, 6, 9, 5, 3, 2, 0, false, true},
+    {2, 3, 16, 20, 9, 7, 2, 3, false, false},  {2, 6, 8, 10, 7, 1, 2, 0, false, false},
+    {1, 9, 4, 5, 13, 3, 2, 1, false, false},   {2, 3, 9, 40, 5, 7, 2, 3, false, true},
+    // Deep channels on a 2 x 6 image (the 512-channel layers' shape, scaled down).
+    {2, 40, 2, 6, 36, 3, 1, 1, false, false},  {2, 40, 2, 6, 20, 3, 1, 1, true, true},
+    {2, 24, 4, 12, 40, 3, 2, 1, false, false},
 };
 
 TEST_F(Conv2d, MatchesReference) {
