@@ -204,6 +204,11 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
   Tensor glamH = make_tensor(dev_, {B}, "ba.glamH"), gm = make_tensor(dev_, {B, C}, "ba.gm");
   Tensor ghbar = make_tensor(dev_, {B}, "ba.ghbar");
   Tensor gfg = make_tensor(dev_, {B, S, C, N, 3}, "ba.gfg");
+  // The per-step gather of the sampled maps' gradients: per-pixel gradients, sample cells and
+  // bilinear weights, cell counts (kept at 0 between steps by ba_bwd_scan), list offsets, lists.
+  Tensor gv = make_tensor(dev_, {B, S, C, N, 4}, "ba.gv"), cnt = make_tensor(dev_, {B, S, N}, "ba.cnt");
+  Tensor info = make_tensor(dev_, {B, S, N, 4}, "ba.info"), offs = make_tensor(dev_, {B, S, N + 1, 4}, "ba.offs");
+  Tensor ent = make_tensor(dev_, {B, S, N, 4}, "ba.ent");
   const int64_t per = static_cast<int64_t>(S) * C * N;
   const auto chunks = batch_chunks(dev_, B, per * 16);
   copy(rec, gd_out, gd[0]);
@@ -240,11 +245,29 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
     for (auto [b0, nb] : chunks) {
       Push pu = push(k);
       pu.b0 = b0;
-      rec.dispatch(rec.device().info().atomic_variant("ba_bwd_accum"),
+      rec.dispatch("ba_bwd_accum",
                    {texel4(fg_.view(4 * b0 * per, {4 * nb * per})), texel(ft_), in(K_), in(d_[k]), in(T_[k]), in(gpix),
                     in(y), in(gM), in(lambda_), in(gm), in(ghbar), inout(gd[nx]), inout(g_ft),
-                    inout(gfg.view(3 * b0 * per, {3 * nb * per})), out(part3)},
-                   pu, {G_, static_cast<uint32_t>(nb), 1}, spec_, {cp * 250 * nb / B, (cp * 80 + gpix.bytes()) * nb / B, lbl});
+                    out(gv.view(4 * b0 * per, {4 * nb * per})), out(part3), inout(cnt), out(info)},
+                   pu, {G_, static_cast<uint32_t>(nb), 1}, spec_, {cp * 250 * nb / B, (cp * 40 + gpix.bytes()) * nb / B, lbl});
+    }
+    {
+      struct { uint32_t N; } ps{static_cast<uint32_t>(N)};
+      rec.dispatch("ba_bwd_scan", {inout(cnt), out(offs)}, ps, {static_cast<uint32_t>(B * S), 1, 1}, {},
+                   {pix * S, pix * S * 12.0, lbl});
+      struct { uint32_t n, N; } pf{static_cast<uint32_t>(B * S * N), static_cast<uint32_t>(N)};
+      rec.dispatch("ba_bwd_fill", {texel4(info), texel4(offs), out(ent)}, pf, groups_1d(dev_, B * S * N, 64), {},
+                   {pix * S, pix * S * 36.0, lbl});
+    }
+    for (auto [b0, nb] : chunks) {
+      const uint32_t cg = ceil_div(C, 8);  // the shader's channels per invocation
+      struct { uint32_t H, W, C, S, b0, CG; } pg{static_cast<uint32_t>(H), static_cast<uint32_t>(W),
+                                                 static_cast<uint32_t>(C), static_cast<uint32_t>(S),
+                                                 static_cast<uint32_t>(b0), cg};
+      rec.dispatch("ba_bwd_gather",
+                   {texel4(offs), texel4(ent), texel4(gv.view(4 * b0 * per, {4 * nb * per})),
+                    inout(gfg.view(3 * b0 * per, {3 * nb * per}))},
+                   pg, {ceil_div(W, 32), ceil_div(H, 2), static_cast<uint32_t>(nb * S) * cg}, {}, {cp * 24.0 * nb / B, cp * 56.0 * nb / B, lbl});
     }
     rec.dispatch("ba_bwd_pose", {in(part3), inout(gT[nx])}, push(k), {Bu, 1, 1}, spec_,
                  {B * 12.0 * S * G_, part3.bytes() * 1.0, lbl});

@@ -1,12 +1,12 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
-#include "atomic_float.glsl"
-//! variant fatomic -DFLOAT_ATOMICS=1
 // Backward of the fused residual / Jacobian / accumulation pass. Each invocation owns one pixel
 // and recomputes r and J for each (source, channel) from the step's stored d and T, then takes
 // dL/dH_ss, dL/dg_s, dL/dh_p, dL/de_p, dL/dw_p and dL/d(mean |r|) back through J and r to
-// (a) the sampled (F, Gx, Gy): scattered into gfg [B,S,C,H,W,3] by atomic float adds
-//     (native where the device has them, else compare-and-swap: atomic_float.glsl);
+// (a) the sampled (F, Gx, Gy): the pixel's own gradient gvo [B,S,C,N] x (dF, dGx, dGy, 0) and
+//     its sample cell and bilinear weights; ba_bwd_scan / _fill / _gather then sum them into
+//     the maps as a gather (no float atomics: one integer atomic per (pixel, source) gives
+//     the pixel its slot in the cell's list);
 // (b) the target features: dL/dF_t -= dL/dr (the pixel's own entries, no race);
 // (c) the geometry: the sample position, P and [X]x, hence d_p and the pose (R, t), the
 //     pose part as workgroup partials.
@@ -31,23 +31,12 @@ layout(std430, binding = 9) readonly buffer GMI { float gmi[]; };
 layout(std430, binding = 10) readonly buffer GHB { float ghbar[]; };
 layout(std430, binding = 11) buffer GD { float gd[]; };
 layout(std430, binding = 12) buffer GFT { float gft[]; };
-layout(std430, binding = 13) buffer GFG { ATOMIC_FLOAT_T gfg[]; };
+layout(std430, binding = 13) writeonly buffer GV { vec4 gvo[]; };    // view from batch b0
 layout(std430, binding = 14) writeonly buffer PT { float part[]; };
+layout(std430, binding = 15) buffer CNT { uint cnt[]; };            // [B,S,N] pixels per cell
+layout(std430, binding = 16) writeonly buffer INF { vec4 info[]; }; // [B,S,N] (ax, ay, cell, slot)
 const uint n = 6 * S, KP = 12 * S;
 shared float sh[16 * KP];
-
-void add_f(uint i, float v) { atomic_add_float(gfg, i, v); }
-void scatter(uint base, BAGeo G, uint W, vec3 gv) {
-  const float w00 = (1.0 - G.ay) * (1.0 - G.ax), w01 = (1.0 - G.ay) * G.ax, w10 = G.ay * (1.0 - G.ax), w11 = G.ay * G.ax;
-  const uint o = (base + uint(G.i0) * W + uint(G.j0)) * 3u;
-  for (uint c = 0; c < 3; ++c) {
-    if (gv[c] == 0.0) continue;
-    add_f(o + c, w00 * gv[c]);
-    add_f(o + 3u + c, w01 * gv[c]);
-    add_f(o + 3u * W + c, w10 * gv[c]);
-    add_f(o + 3u * W + 3u + c, w11 * gv[c]);
-  }
-}
 
 void main() {
   const uint bl = gl_WorkGroupID.y, b = bl + p.b0, g = gl_WorkGroupID.x, lid = gl_LocalInvocationID.x;
@@ -68,6 +57,17 @@ void main() {
     BAGeo G = ba_geometry(Kl, R, t, d, i, j, int(p.H), int(p.W), p.z_min);
     vec3 gX = vec3(0.0), ga = vec3(0.0), gP0 = vec3(0.0), gP1 = vec3(0.0);
     float gu = 0.0, gv = 0.0;
+    if (live) {
+      // The cell (i0, j0) whose 2x2 texels the sample reads; -1: no sample.
+      const uint qs = (b * S + s) * N;
+      float cell = -1.0, slot = 0.0;
+      if (G.valid) {
+        const uint cl = uint(G.i0) * p.W + uint(G.j0);
+        slot = float(atomicAdd(cnt[qs + cl], 1u));
+        cell = float(cl);
+      }
+      info[qs + pp] = vec4(G.ax, G.ay, cell, slot);
+    }
     if (live && G.valid) {
       // dL/dH_ss = [[A, Bm], [Bm^T, Cm]] (symmetric), with the damping's (1 + lambda) on the
       // diagonal; dL/dg = -y; dL/dw for this source. Vector types only (no indexed arrays).
@@ -83,7 +83,7 @@ void main() {
       const vec3 ggt = -vec3(yv[yo], yv[yo + 1], yv[yo + 2]), ggr = -vec3(yv[yo + 3], yv[yo + 4], yv[yo + 5]);
       const vec3 gwt = vec3(gpix[wo], gpix[wo + 1], gpix[wo + 2]), gwr = vec3(gpix[wo + 3], gpix[wo + 4], gpix[wo + 5]);
       const mat3 Bt = transpose(Bm);
-      const uint base = (bl * S + s) * p.C * N;  // fg and gfg are views from batch b0
+      const uint base = (bl * S + s) * p.C * N;  // fg and gv are views from batch b0
       for (uint c = 0; c < p.C; ++c) {
         vec3 val, du, dv;
         ba_sample(fg, int(base + c * N), int(p.W), G, val, du, dv);
@@ -108,7 +108,7 @@ void main() {
         }
         gu += gr * du.x + ggx * du.y + ggy * du.z;
         gv += gr * dv.x + ggx * dv.y + ggy * dv.z;
-        scatter(base + c * N, G, p.W, vec3(gr, ggx, ggy));
+        gvo[base + c * N + pp] = vec4(gr, ggx, ggy, 0.0);
         gft[to] -= gr;
       }
       const float X = G.X.x, Y = G.X.y, Z = G.X.z, Z2 = Z * Z, Z3 = Z2 * Z, fx = Kl.x, fy = Kl.y;
