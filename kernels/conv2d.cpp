@@ -126,15 +126,17 @@ int gemm_width4(const GemmTiles& t, int S, int KW) {
 // One conv2d_gemm dispatch: out [N, M, OH, OW] (+)= conv(Xp [N, R, Hp, 4*Wp4], WT).
 // mode 0: y = conv + bias; 1: y += conv; 2: y is the reflection-padded grid (pad `pado`) of
 // the input gradient: cells inside the image are added to *dx, the border cells written to y.
-// `place` (modes 0 and 1): where the OH x OW grid lands in y, {OY0, OYS, OX0, OXS, YH, YW}.
-struct Place { int oy0, oys, ox0, oxs, yh, yw; };
+// `place`: where the OH x OW grid lands in y (modes 0, 1: {OY0, OYS, OX0, OXS, YH, YW}; mode 2:
+// rows OY0.. of the YH x YW padded grid), and which input rows / kernel rows it reads (IY0, KY0
+// of WKH rows; KH is then the number of kernel rows run).
+struct Place { int oy0, oys, ox0, oxs, yh, yw, iy0, ky0, wkh; };
 void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y, int N, int R, int M,
           int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t, uint32_t mode, double flops,
           const std::string& lbl, const Tensor* dx = nullptr, int pado = 0, const Place* place = nullptr) {
   const int Mp4 = int(ceil_div(M, t.tm) * t.tm / 4);  // the weight's rows, padded to whole tiles
-  const Place pl = place ? *place : Place{0, 1, 0, 1, OH, OW};
-  struct { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW; } pc{
-      N, R, M, OH, OW, Hp, Wp4, Mp4, t.xt, pl.oy0, pl.oys, pl.ox0, pl.oxs, pl.yh, pl.yw};
+  const Place pl = place ? *place : Place{0, 1, 0, 1, OH, OW, 0, 0, KH};
+  struct { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW, IY0, KY0, WKH; } pc{
+      N, R, M, OH, OW, Hp, Wp4, Mp4, t.xt, pl.oy0, pl.oys, pl.ox0, pl.oxs, pl.yh, pl.yw, pl.iy0, pl.ky0, pl.wkh};
   Groups grid{ceil_div(uint64_t(N) * OH * t.xt, t.wg), ceil_div(M, t.tm), 1};
   // Binding 4 is only written in mode 2; otherwise it is bound to the bias/weight (read-only).
   rec.dispatch("conv2d_gemm",
@@ -219,7 +221,7 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
         if (same) shared = dyp;
         const int hs = same ? Hs : q.Ha + q.ph.Ty - 1, ws4 = same ? Ws4 : q.Ws4;
         Tensor wt = transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, q.t.tm) * q.t.tm), lbl, &q.ph);
-        const Place pl{q.iy0, g.S, q.ix0, g.S, g.H, g.W};
+        const Place pl{q.iy0, g.S, q.ix0, g.S, g.H, g.W, 0, 0, q.ph.Ty};
         const double f = 2.0 * g.N * q.Ha * q.Wa * g.C * g.K * q.ph.Ty * q.ph.Tx;
         gemm(rec, dyp, wt, nullptr, dx, g.N, g.K, g.C, q.Ha, q.Wa, hs, ws4, q.ph.Ty, q.ph.Tx, 1, q.t, 1, f, lbl, nullptr, 0,
              &pl);
@@ -234,8 +236,20 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
       const int Wp4 = std::max(gemm_width4(t, 1, g.KW), (g.OW + 2 * dpad + 3) / 4);
       Tensor dyp = stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, dpad, false, Hp, Wp4, "conv2d.dy_padded", lbl);
       Tensor wt = transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, t.tm) * t.tm), lbl);
-      gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, g.reflect ? 2 : 1, flops, lbl,
-           &dx, g.pad);
+      if (g.reflect && g.pad == 1 && g.KH == 3) {
+        // The padded grid's outer rows read only the one kernel row that meets dy (the rest is
+        // its zero padding): run them with that row alone, the image rows with all three.
+        const double fr = 2.0 * g.N * g.K * g.C * g.KW * GW;
+        const GemmTiles t1 = gemm_tiles(rec.device(), g.N, GW, g.C, g.KW);  // same tile, narrower group
+        const Place mid{1, 1, 0, 1, GH, GW, 1, 0, 3}, top{0, 1, 0, 1, GH, GW, 2, 2, 3},
+            bot{GH - 1, 1, 0, 1, GH, GW, GH - 1, 0, 3};
+        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, g.H, GW, Hp, Wp4, 3, g.KW, 1, t, 2, flops, lbl, &dx, 1, &mid);
+        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &top);
+        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &bot);
+      } else {
+        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, g.reflect ? 2 : 1, flops,
+             lbl, &dx, g.pad);
+      }
     } else {
       // The largest phase has ceil(G/S) rows and columns.
       const uint64_t Pmax = uint64_t(g.N) * ((GH + g.S - 1) / g.S) * ((GW + g.S - 1) / g.S);

@@ -27,7 +27,12 @@ layout(std430, binding = 3) buffer Y { float y[]; };
 layout(std430, binding = 4) buffer DX { float dx[]; };
 // ACCUM 0/1: output cell (oy, ox) of the GEMM's OH x OW grid goes to row OY0 + OYS*oy, column
 // OX0 + OXS*ox of y [N, M, YH, YW] (one phase of a strided input gradient; 0, 1, OH, OW otherwise).
-layout(push_constant) uniform P { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW; } p;
+// ACCUM=2 (row subsets of the padded grid): grid row OY0 + oy, the full grid YH x YW.
+// IY0: the first input row read (input row oy*S + IY0 + ky); KY0, WKH: the taps run over kernel
+// rows KY0 .. KY0+KH-1 of a weight with WKH rows (the reflection grid's outer rows need only one).
+layout(push_constant) uniform P {
+  int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW, IY0, KY0, WKH;
+} p;
 
 const uint TM4 = TM / 4;
 const int NF = (S * (int(TN) - 1) + KW + 3) / 4;
@@ -43,8 +48,9 @@ void main() {
   for (uint j = 0; j < TN; ++j)
     for (uint i = 0; i < TM4; ++i) acc[j][i] = vec4(0.0);
   const int HpW4 = p.Hp * p.Wp4;
-  int xbase = (n * p.R * p.Hp + oy * S) * p.Wp4 + (ox0 * S) / 4;
-  int wbase = m40;
+  int xbase = (n * p.R * p.Hp + oy * S + p.IY0) * p.Wp4 + (ox0 * S) / 4;
+  int wbase = m40 + p.KY0 * KW * p.Mp4;
+  const int wskip = (p.WKH - KH) * KW * p.Mp4;
   for (int r = 0; r < p.R; ++r) {
     for (int ky = 0; ky < KH; ++ky) {
       vec4 row4[NF];
@@ -61,21 +67,21 @@ void main() {
       }
     }
     xbase += HpW4;
+    wbase += wskip;
   }
   for (uint i = 0; i < TM4; ++i) {
     for (int c = 0; c < 4; ++c) {
       const int m = (m40 + int(i)) * 4 + c;
       if (m >= p.M) break;
       const float bv = BIAS != 0 ? texelFetch(Bias, m).x : 0.0;
-      const int obase = ((n * p.M + m) * p.OH + oy) * p.OW;
       const int ybase = ((n * p.M + m) * p.YH + p.OY0 + p.OYS * oy) * p.YW + p.OX0;
       for (uint j = 0; j < TN; ++j) {
         const int ox = ox0 + int(j);
         if (ox >= p.OW) break;
         if (ACCUM == 2) {
-          const int iy = oy - PADO, ix = ox - PADO, H = p.OH - 2 * PADO, W = p.OW - 2 * PADO;
+          const int iy = p.OY0 + oy - PADO, ix = ox - PADO, H = p.YH - 2 * PADO, W = p.YW - 2 * PADO;
           if (iy >= 0 && iy < H && ix >= 0 && ix < W) dx[((n * p.M + m) * H + iy) * W + ix] += acc[j][i][c];
-          else y[obase + ox] = acc[j][i][c];
+          else y[ybase + ox] = acc[j][i][c];
         } else if (ACCUM == 1) {
           y[ybase + p.OXS * ox] += acc[j][i][c];
         } else {
