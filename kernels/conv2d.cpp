@@ -73,8 +73,13 @@ Tensor temp(Recorder& rec, Arena* arena, const Shape& s, const std::string& name
 // `pad` on each side, zeros beyond.
 Tensor stage(Recorder& rec, Arena* arena, const Tensor& src, int NC, int H, int W, int pad, bool reflect, int Hp,
              int Wp4, const std::string& name, const std::string& lbl, int padx = INT32_MIN) {
+  if (padx == INT32_MIN) padx = pad;
+  // Nothing to pad or align (dy of a layer whose rows are whole vec4s, for the weight
+  // gradient; a 1x1 stride-2 phase): read the source itself.
+  const uint64_t align = std::max<uint64_t>(16, rec.device().info().min_texel_align);
+  if (pad == 0 && padx == 0 && Hp == H && 4 * Wp4 == W && src.offset % align == 0) return src;
   Tensor t = temp(rec, arena, {int64_t(NC), Hp, 4 * int64_t(Wp4)}, name);
-  struct { int NC, H, W, Hp, Wp4, pad, padx; } pc{NC, H, W, Hp, Wp4, pad, padx == INT32_MIN ? pad : padx};
+  struct { int NC, H, W, Hp, Wp4, pad, padx; } pc{NC, H, W, Hp, Wp4, pad, padx};
   rec.dispatch("conv2d_stage", {texel(src), out(t)}, pc, groups_1d(rec.device(), t.numel() / 4, 256),
                {reflect ? 1u : 0u}, {0, 4.0 * (src.numel() + t.numel()), lbl});
   return t;

@@ -75,6 +75,9 @@ static const Case kCases[] = {
     // Deep channels on a 2 x 6 image (the 512-channel layers' shape, scaled down).
     {2, 40, 2, 6, 36, 3, 1, 1, false, false},  {2, 40, 2, 6, 20, 3, 1, 1, true, true},
     {2, 24, 4, 12, 40, 3, 2, 1, false, false},
+    // Rows of whole vec4s: dy (and a 1x1 stride-2 phase's dy) is read without a staged copy.
+    {2, 6, 8, 16, 5, 3, 1, 1, true, true},     {2, 5, 12, 8, 7, 3, 1, 1, false, false},
+    {2, 6, 8, 8, 10, 1, 2, 0, false, false},
 };
 
 TEST_F(Conv2d, MatchesReference) {
