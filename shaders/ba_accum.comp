@@ -48,10 +48,11 @@ void main() {
     BAGeo G = ba_geometry(Kl, R, t, d, i, j, int(p.H), int(p.W), p.z_min);
     const float m = (live && G.valid) ? 1.0 : 0.0;
     cnt += m;
-    // Blocks of J^T J in vector types (translation t, rotation r): no indexed arrays, which
-    // lavapipe would keep in scratch memory.
-    mat3 Htt = mat3(0.0), Htr = mat3(0.0), Hrr = mat3(0.0);
-    vec3 gt = vec3(0.0), gr = vec3(0.0), wt = vec3(0.0), wr = vec3(0.0);
+    // J = (Jt, Jr) = gx a0 + gy a1 with (gx, gy) the sampled gradient maps, a0 = (P0, X x P0),
+    // a1 = (P1, X x P1), and Jd = (gx, gy) . pa with pa = (P0 . a, P1 . a): every per-channel
+    // sum is one of the 2x2 Q = sum g g^T, u = sum g r, sum r^2, and H_ss = sum J J^T,
+    // g_s = sum J r, w = sum J Jd, h, e follow from them once per pair.
+    float qxx = 0.0, qxy = 0.0, qyy = 0.0, ux = 0.0, uy = 0.0;
     const int base = int((bl * S + s) * p.C * N);  // fg is a view from batch b0
     for (uint c = 0; c < p.C; ++c) {
       vec3 val, du, dv;
@@ -63,22 +64,32 @@ void main() {
     for (int k = 0; k < 27; ++k)
       if (subgroupElect()) sh[row + 27 * s + k] = 0.0;
 #else
-      const vec3 Jt = m * (val.y * G.P0 + val.z * G.P1);
-      const vec3 Jr = cross(G.X, Jt);
-      const float Jd = dot(Jt, G.a);
-      Htt += outerProduct(Jt, Jt);
-      Htr += outerProduct(Jr, Jt);  // column x = Jt[x] * Jr: Htr[x][y] = Jt[x] Jr[y]
-      Hrr += outerProduct(Jr, Jr);
-      gt += Jt * r;
-      gr += Jr * r;
-      wt += Jt * Jd;
-      wr += Jr * Jd;
-      h += Jd * Jd;
-      e += Jd * r;
+      const float gx = m * val.y, gy = m * val.z;
+      qxx += gx * gx;
+      qxy += gx * gy;
+      qyy += gy * gy;
+      ux += gx * r;
+      uy += gy * r;
       cost += r * r;
       const float ab = subgroupAdd(abs(r));
       if (subgroupElect()) sh[row + BA_ABS + c] += ab;
     }
+    // Blocks of J^T J in vector types (translation t, rotation r): no indexed arrays, which
+    // lavapipe would keep in scratch memory.
+    const vec3 t0 = G.P0, t1 = G.P1, r0 = cross(G.X, t0), r1 = cross(G.X, t1);
+    const mat3 Htt = qxx * outerProduct(t0, t0) + qxy * (outerProduct(t0, t1) + outerProduct(t1, t0)) +
+                     qyy * outerProduct(t1, t1);
+    // column x = Jt[x] * Jr: Htr[x][y] = Jt[x] Jr[y]
+    const mat3 Htr = qxx * outerProduct(r0, t0) + qxy * (outerProduct(r0, t1) + outerProduct(r1, t0)) +
+                     qyy * outerProduct(r1, t1);
+    const mat3 Hrr = qxx * outerProduct(r0, r0) + qxy * (outerProduct(r0, r1) + outerProduct(r1, r0)) +
+                     qyy * outerProduct(r1, r1);
+    const vec3 gt = ux * t0 + uy * t1, gr = ux * r0 + uy * r1;
+    const vec2 pa = vec2(dot(t0, G.a), dot(t1, G.a));
+    const vec2 qp = vec2(qxx * pa.x + qxy * pa.y, qxy * pa.x + qyy * pa.y);  // Q pa
+    const vec3 wt = qp.x * t0 + qp.y * t1, wr = qp.x * r0 + qp.y * r1;
+    h += dot(pa, qp);
+    e += dot(pa, vec2(ux, uy));
     // Upper triangle of the 6x6 block, row-major, rows 0-2 translation, 3-5 rotation.
     float Hs[21];
     int kk = 0;
