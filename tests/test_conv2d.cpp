@@ -78,6 +78,7 @@ static const Case kCases[] = {
     // Rows of whole vec4s: dy (and a 1x1 stride-2 phase's dy) is read without a staged copy.
     {2, 6, 8, 16, 5, 3, 1, 1, true, true},     {2, 5, 12, 8, 7, 3, 1, 1, false, false},
     {2, 6, 8, 8, 10, 1, 2, 0, false, false},
+    {2, 8, 6, 8, 12, 1, 1, 0, false, true},    // 1x1, channels a multiple of 4: vec4 weight reads
 };
 
 TEST_F(Conv2d, MatchesReference) {
