@@ -137,12 +137,13 @@ int gemm_width4(const GemmTiles& t, int S, int KW) {
 struct Place { int oy0, oys, ox0, oxs, yh, yw, iy0, ky0, wkh; };
 void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y, int N, int R, int M,
           int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t, uint32_t mode, double flops,
-          const std::string& lbl, const Tensor* dx = nullptr, int pado = 0, const Place* place = nullptr) {
+          const std::string& lbl, const Tensor* dx = nullptr, int pado = 0, const Place* place = nullptr, int splits = 1) {
   const int Mp4 = int(ceil_div(M, t.tm) * t.tm / 4);  // the weight's rows, padded to whole tiles
   const Place pl = place ? *place : Place{0, 1, 0, 1, OH, OW, 0, 0, KH};
-  struct { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW, IY0, KY0, WKH; } pc{
-      N, R, M, OH, OW, Hp, Wp4, Mp4, t.xt, pl.oy0, pl.oys, pl.ox0, pl.oxs, pl.yh, pl.yw, pl.iy0, pl.ky0, pl.wkh};
-  Groups grid{ceil_div(uint64_t(N) * OH * t.xt, t.wg), ceil_div(M, t.tm), 1};
+  const int RC = (R + splits - 1) / splits;  // input channels per split (workgroup z)
+  struct { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW, IY0, KY0, WKH, RC; } pc{
+      N, R, M, OH, OW, Hp, Wp4, Mp4, t.xt, pl.oy0, pl.oys, pl.ox0, pl.oxs, pl.yh, pl.yw, pl.iy0, pl.ky0, pl.wkh, RC};
+  Groups grid{ceil_div(uint64_t(N) * OH * t.xt, t.wg), ceil_div(M, t.tm), uint32_t((R + RC - 1) / RC)};
   // Binding 4 is only written in mode 2; otherwise it is bound to the bias/weight (read-only).
   rec.dispatch("conv2d_gemm",
                {texel4(xp), texel4(wt), texel(bias ? *bias : wt), mode == 1 ? inout(y) : out(y),
@@ -151,7 +152,44 @@ void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias,
                {flops, 4.0 * (xp.numel() + wt.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
 }
 
+// Split-K: the GEMM's reduction over R input channels split over workgroups (z), partial
+// outputs [splits, N, M, OH, OW] summed in a fixed order by conv2d_splitk_reduce (no float
+// atomics). For GPUs, where a small output grid (the 2x6 and 4x12 layers at 256-512 channels: 64
+// workgroups of 8-32 invocations) leaves most of the device idle. Off on lavapipe: measured no
+// gain there (enc.layer4 forward, CPU time: 9.8 ms unsplit, 9.6-11.3 ms with 2-8 splits), since
+// 64 workgroups already keep its 2 threads busy and the split adds a pass over the partials.
+int g_forced_splits = 0;
+int gemm_splits(const Device& dev, const GemmTiles& t, int N, int OH, int M, int R, int KH, int KW) {
+  if (g_forced_splits > 0) return std::min(g_forced_splits, R);
+  if (dev.info().is_cpu) return 1;
+  const uint64_t groups = uint64_t(ceil_div(uint64_t(N) * OH * t.xt, t.wg)) * ceil_div(M, t.tm);
+  const uint64_t target = 1024;  // workgroups to keep a large GPU busy
+  if (groups >= target || R * KH * KW < 2048) return 1;
+  return int(std::clamp<uint64_t>(ceil_div(target, groups), 1, std::max(1, R / 32)));
+}
+
+// gemm() in mode 0 (y = conv + bias) or 1 (y += conv) with the reduction split when
+// gemm_splits() asks for it.
+void gemm_split(Recorder& rec, Arena* arena, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y,
+                int N, int R, int M, int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t,
+                uint32_t mode, double flops, const std::string& lbl) {
+  int splits = gemm_splits(rec.device(), t, N, OH, M, R, KH, KW);
+  if (splits > 1) splits = (R + (R + splits - 1) / splits - 1) / ((R + splits - 1) / splits);  // no empty split
+  if (splits <= 1) {
+    gemm(rec, xp, wt, bias, y, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, mode, flops, lbl);
+    return;
+  }
+  Tensor part = temp(rec, arena, {int64_t(splits), y.numel()}, "conv2d.gemm_partials");
+  gemm(rec, xp, wt, nullptr, part, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, 0, flops, lbl, nullptr, 0, nullptr, splits);
+  struct { uint32_t n, splits, plane, M; } pr{uint32_t(y.numel()), uint32_t(splits), uint32_t(OH * OW), uint32_t(M)};
+  rec.dispatch("conv2d_splitk_reduce", {texel(part), texel(bias ? *bias : part), mode == 1 ? inout(y) : out(y)}, pr,
+               groups_1d(rec.device(), y.numel(), 256), {mode == 1 ? 1u : 0u, bias ? 1u : 0u},
+               {double(part.numel()), 4.0 * (part.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
+}
+
 }  // namespace
+
+void conv2d_force_split_k(int splits) { g_forced_splits = std::max(0, splits); }
 
 Shape conv2d_output_shape(const Shape& x, const Shape& w, const Conv2dParams& p) {
   Geometry g = geometry(x, w, p);
@@ -171,8 +209,8 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
   const int Wp4 = std::max(gemm_width4(t, g.S, g.KW), (g.W + 2 * g.pad + 3) / 4);
   Tensor xp = stage(rec, nullptr, x, g.N * g.C, g.H, g.W, g.pad, g.reflect, Hp, Wp4, "conv2d.x_padded", lbl);
   Tensor wt = transpose_weight(rec, nullptr, w, g, false, int(ceil_div(g.K, t.tm) * t.tm), lbl);
-  gemm(rec, xp, wt, bias.defined() ? &bias : nullptr, y, g.N, g.C, g.K, g.OH, g.OW, Hp, Wp4, g.KH, g.KW, g.S, t, 0,
-       flops, lbl);
+  gemm_split(rec, nullptr, xp, wt, bias.defined() ? &bias : nullptr, y, g.N, g.C, g.K, g.OH, g.OW, Hp, Wp4, g.KH, g.KW,
+             g.S, t, 0, flops, lbl);
 }
 
 void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tensor& dy, const Tensor& dx,
@@ -252,8 +290,10 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
         gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &top);
         gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &bot);
       } else {
-        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, g.reflect ? 2 : 1, flops,
-             lbl, &dx, g.pad);
+        if (g.reflect)
+          gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 2, flops, lbl, &dx, g.pad);
+        else
+          gemm_split(rec, arena, dyp, wt, nullptr, dx, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 1, flops, lbl);
       }
     } else {
       // The largest phase has ceil(G/S) rows and columns.

@@ -24,4 +24,8 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
 void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tensor& dy, const Tensor& dx,
                      const Tensor& dw, const Tensor& db, const Conv2dParams& p, Arena* arena = nullptr);
 
+// Tests: force every forward and zero-padded stride-1 input-gradient GEMM to split its
+// reduction into `splits` parts (0: the per-device heuristic, which splits only on GPUs).
+void conv2d_force_split_k(int splits);
+
 }  // namespace vkdba::ops

@@ -31,7 +31,7 @@ layout(std430, binding = 4) buffer DX { float dx[]; };
 // IY0: the first input row read (input row oy*S + IY0 + ky); KY0, WKH: the taps run over kernel
 // rows KY0 .. KY0+KH-1 of a weight with WKH rows (the reflection grid's outer rows need only one).
 layout(push_constant) uniform P {
-  int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW, IY0, KY0, WKH;
+  int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW, IY0, KY0, WKH, RC;
 } p;
 
 const uint TM4 = TM / 4;
@@ -48,10 +48,11 @@ void main() {
   for (uint j = 0; j < TN; ++j)
     for (uint i = 0; i < TM4; ++i) acc[j][i] = vec4(0.0);
   const int HpW4 = p.Hp * p.Wp4;
-  int xbase = (n * p.R * p.Hp + oy * S + p.IY0) * p.Wp4 + (ox0 * S) / 4;
-  int wbase = m40 + p.KY0 * KW * p.Mp4;
+  const int r0 = int(gl_WorkGroupID.z) * p.RC, r1 = min(p.R, r0 + p.RC);
+  int xbase = (n * p.R * p.Hp + oy * S + p.IY0 + r0 * p.Hp) * p.Wp4 + (ox0 * S) / 4;
+  int wbase = m40 + p.KY0 * KW * p.Mp4 + r0 * p.WKH * KW * p.Mp4;
   const int wskip = (p.WKH - KH) * KW * p.Mp4;
-  for (int r = 0; r < p.R; ++r) {
+  for (int r = r0; r < r1; ++r) {
     for (int ky = 0; ky < KH; ++ky) {
       vec4 row4[NF];
       for (int f = 0; f < NF; ++f) row4[f] = texelFetch(Xp, xbase + ky * p.Wp4 + f);
@@ -74,7 +75,8 @@ void main() {
       const int m = (m40 + int(i)) * 4 + c;
       if (m >= p.M) break;
       const float bv = BIAS != 0 ? texelFetch(Bias, m).x : 0.0;
-      const int ybase = ((n * p.M + m) * p.YH + p.OY0 + p.OYS * oy) * p.YW + p.OX0;
+      const int ybase = ((n * p.M + m) * p.YH + p.OY0 + p.OYS * oy) * p.YW + p.OX0 +
+                        int(gl_WorkGroupID.z) * p.N * p.M * p.YH * p.YW;
       for (uint j = 0; j < TN; ++j) {
         const int ox = ox0 + int(j);
         if (ox >= p.OW) break;

@@ -85,6 +85,24 @@ TEST_F(Conv2d, MatchesReference) {
   for (const Case& c : kCases) check_vulkan(dev, c);
 }
 
+// Split-K (on by default only on GPUs): forced here, with split counts that do not divide the
+// channel counts, on odd shapes, the deep small-image shapes it is meant for, with and without
+// bias, and on the paths that keep one pass (reflection, stride 2) alongside.
+TEST_F(Conv2d, SplitKMatchesReference) {
+  const Case cases[] = {
+      {3, 7, 13, 11, 5, 3, 1, 1, false, true},  {2, 40, 2, 6, 36, 3, 1, 1, false, false},
+      {2, 40, 2, 6, 20, 3, 1, 1, true, true},   {1, 20, 5, 7, 19, 3, 1, 1, false, true},
+      {3, 9, 13, 11, 17, 1, 1, 0, false, true}, {2, 24, 4, 12, 40, 3, 2, 1, false, true},
+      {2, 33, 3, 5, 7, 3, 1, 1, false, false},
+  };
+  for (int splits : {2, 3, 5}) {
+    SCOPED_TRACE("splits " + std::to_string(splits));
+    ops::conv2d_force_split_k(splits);
+    for (const Case& c : cases) check_vulkan(dev, c);
+  }
+  ops::conv2d_force_split_k(0);
+}
+
 TEST_F(Conv2d, ReferenceBackwardMatchesFiniteDifferences) {
   const Case cases[] = {{2, 3, 7, 6, 4, 3, 1, 1, false, true}, {2, 3, 7, 6, 4, 3, 2, 1, true, true},
                         {1, 2, 9, 8, 3, 7, 2, 3, false, true}, {1, 2, 9, 8, 3, 3, 2, 1, true, false}};
