@@ -74,8 +74,10 @@ BALevelOp::Push BALevelOp::push(int k) const {
 
 // Batch chunks whose interleaved feature texture fits one storage binding (the texture is 4
 // floats per feature value; at the paper's sizes the whole batch does not fit 128 MiB).
-static std::vector<std::pair<int, int>> batch_chunks(const Device& dev, int B, int64_t per_batch_bytes) {
-  const uint64_t lim = std::min<uint64_t>(dev.info().max_storage_range, 16 * dev.info().max_texel_elements);
+static std::vector<std::pair<int, int>> batch_chunks(const Device& dev, const BAOptions& o, int B,
+                                                     int64_t per_batch_bytes) {
+  uint64_t lim = std::min<uint64_t>(dev.info().max_storage_range, 16 * dev.info().max_texel_elements);
+  if (o.max_binding_bytes > 0) lim = std::min<uint64_t>(lim, static_cast<uint64_t>(o.max_binding_bytes));
   const int per = static_cast<int>(std::max<uint64_t>(1, lim / static_cast<uint64_t>(per_batch_bytes)));
   if (static_cast<uint64_t>(per_batch_bytes) > lim)
     fail("BA layer: one batch element's feature maps need ", per_batch_bytes, " bytes of interleaved texture, over the device's ",
@@ -98,7 +100,7 @@ void BALevelOp::accumulate(Recorder& rec, const Tensor& d, const Tensor& T, cons
   const double pairs = static_cast<double>(B) * S * H * W, cp = pairs * C;
   const std::string lbl = shape_label(B, S, C, H, W);
   const int64_t per = static_cast<int64_t>(S) * C * H * W * 4;
-  for (auto [b0, nb] : batch_chunks(dev_, B, per * 4)) {
+  for (auto [b0, nb] : batch_chunks(dev_, opts, B, per * 4)) {
     Push pu = push(k);
     pu.b0 = b0;
     rec.dispatch(final_cost ? "ba_accum_cost" : "ba_accum",
@@ -130,7 +132,7 @@ void BALevelOp::forward(Recorder& rec, const Tensor& ft, const Tensor& fs, const
   const std::string lbl = shape_label(B, S, C, H, W);
   if (!fg_.defined()) fg_ = make_tensor(dev_, {B, S, C, N, 4}, "ba.fg");
   const int64_t per = static_cast<int64_t>(S) * C * N;
-  for (auto [b0, nb] : batch_chunks(dev_, B, per * 16)) {
+  for (auto [b0, nb] : batch_chunks(dev_, opts, B, per * 16)) {
     struct { uint32_t n, H, W; } pp{static_cast<uint32_t>(nb * per), static_cast<uint32_t>(H), static_cast<uint32_t>(W)};
     rec.dispatch("ba_prep", {texel(fs.view(b0 * per, {nb * per})), out(fg_.view(4 * b0 * per, {4 * nb * per}))}, pp,
                  groups_1d(dev_, nb * per, 256), {}, {4.0 * nb * per, 20.0 * nb * per, lbl});
@@ -210,7 +212,7 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
   Tensor info = make_tensor(dev_, {B, S, N, 4}, "ba.info"), offs = make_tensor(dev_, {B, S, N + 1, 4}, "ba.offs");
   Tensor ent = make_tensor(dev_, {B, S, N, 4}, "ba.ent");
   const int64_t per = static_cast<int64_t>(S) * C * N;
-  const auto chunks = batch_chunks(dev_, B, per * 16);
+  const auto chunks = batch_chunks(dev_, opts, B, per * 16);
   copy(rec, gd_out, gd[0]);
   copy(rec, gT_out, gT[0]);
   int cur = 0;

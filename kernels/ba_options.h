@@ -16,6 +16,9 @@ struct BAOptions {
   int truncate = 0;          // backward through only the last k steps of each level (0: all steps)
   bool stop_grad_jacobian = false;  // backward treats J (and the gradient maps) as constants
   double z_min = 1e-3;       // a projected point must have Z > z_min to be valid
+  // Device layer only: a cap on the bytes of one batch chunk's interleaved feature texture
+  // (0: the device's binding limit). Lets tests run the batch split on small inputs.
+  int64_t max_binding_bytes = 0;
 
   bool bounded() const { return std::isfinite(tau) && tau > 0; }
   // Whether step k (0-based, of `iterations`) is differentiated through.

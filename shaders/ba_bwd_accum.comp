@@ -108,7 +108,7 @@ void main() {
         }
         gu += gr * du.x + ggx * du.y + ggy * du.z;
         gv += gr * dv.x + ggx * dv.y + ggy * dv.z;
-        gvo[base + c * N + pp] = vec4(gr, ggx, ggy, 0.0);
+        gvo[base + c * N + pp].xyz = vec3(gr, ggx, ggy);  // .w is never read
         gft[to] -= gr;
       }
       const float X = G.X.x, Y = G.X.y, Z = G.X.z, Z2 = Z * Z, Z3 = Z2 * Z, fx = Kl.x, fy = Kl.y;

@@ -117,6 +117,17 @@ TEST_F(BALayerTest, TruncatedBackwardMatchesReference) {
   compare_level(dev, P, o, 2e-4, 2e-3);
 }
 
+// The interleaved feature texture is split into batch chunks when it would exceed one storage
+// binding (128 MiB on lavapipe; the paper's sizes need it). A small cap runs the same path
+// here: 3 batch elements in chunks of 2 and 1.
+TEST_F(BALayerTest, BatchSplitMatchesReference) {
+  auto P = make_level(3, 2, 4, 8, 10, 26);
+  BAOptions o;
+  o.iterations = 2;
+  o.max_binding_bytes = 2 * 2 * 4 * 8 * 10 * 16;  // two batch elements' texture (S C H W x 4 floats)
+  compare_level(dev, P, o, 2e-4, 2e-3);
+}
+
 TEST_F(BALayerTest, MultiLevelMatchesReference) {
   auto p = make_problem(2, 2, 6, 24, 40, 3, 31);
   for (Vec* v : {&p.K, &p.D, &p.T0}) for (double& x : *v) x = static_cast<float>(x);
