@@ -94,6 +94,47 @@ double scaled_translation_error(const std::vector<float>& Te, const Vec& Tt, int
   return err;
 }
 
+// Mean angle (rad) between the estimated and the true translation directions: free of the
+// scale gauge.
+double translation_direction_error(const std::vector<float>& Te, const Vec& Tt) {
+  double err = 0;
+  const size_t n = Tt.size() / 16;
+  for (size_t k = 0; k < n; ++k) {
+    double dot = 0, ne = 0, nt = 0;
+    for (int i = 0; i < 3; ++i) {
+      const double e = Te[16 * k + 4 * i + 3], t = Tt[16 * k + 4 * i + 3];
+      dot += e * t, ne += e * e, nt += t * t;
+    }
+    err += std::acos(std::clamp(dot / std::sqrt(ne * nt + 1e-300), -1.0, 1.0)) / n;
+  }
+  return err;
+}
+
+// Translation error with the gauge fixed by the depth: t scaled by each batch element's
+// least-squares ratio of the true to the estimated depth (depth and translation scale together).
+double depth_aligned_translation_error(const std::vector<float>& Te, const std::vector<float>& de, const Vec& Tt,
+                                       const Vec& dt, int B, int S) {
+  const size_t N = dt.size() / B;
+  double err = 0;
+  for (int b = 0; b < B; ++b) {
+    double num = 0, den = 0;
+    for (size_t p = 0; p < N; ++p) {
+      num += de[b * N + p] * dt[b * N + p];
+      den += static_cast<double>(de[b * N + p]) * de[b * N + p];
+    }
+    const double sc = num / den;
+    for (int s = 0; s < S; ++s) {
+      double e2 = 0;
+      for (int i = 0; i < 3; ++i) {
+        const size_t o = 16 * (S * b + s) + 4 * i + 3;
+        e2 += (sc * Te[o] - Tt[o]) * (sc * Te[o] - Tt[o]);
+      }
+      err += std::sqrt(e2) / (B * S);
+    }
+  }
+  return err;
+}
+
 // Mean image distance (pixels) between the projections of the true geometry through the
 // estimated and the true poses: a pose error in which rotation and translation errors that
 // cancel on this scene also cancel.
@@ -158,12 +199,23 @@ TEST_F(BAConvergence, StepsReduceFeatureAndPoseError) {
   const double st0 = scaled_translation_error(to_float(P.T_init), P.T_true, 2, 2);
   const double st1 = scaled_translation_error(r.T, P.T_true, 2, 2);
   const double re0 = reprojection_error(P, to_float(P.T_init)), re1 = reprojection_error(P, r.T);
+  const double dir0 = translation_direction_error(to_float(P.T_init), P.T_true);
+  const double dir1 = translation_direction_error(r.T, P.T_true);
+  const double da0 = depth_aligned_translation_error(to_float(P.T_init), to_float(P.d_init), P.T_true, P.d_true, 2, 2);
+  const double da1 = depth_aligned_translation_error(r.T, r.d, P.T_true, P.d_true, 2, 2);
   std::printf("cost %.4g -> %.4g, rotation error %.4f -> %.4f rad, translation error %.4f -> %.4f "
-              "(scale-aligned %.4f -> %.4f), pose reprojection error %.3f -> %.3f px\n",
-              c0, c1, rot0, rot1, tr0, tr1, st0, st1, re0, re1);
+              "(scale-aligned %.4f -> %.4f, depth-aligned %.4f -> %.4f, direction %.4f -> %.4f rad), "
+              "pose reprojection error %.3f -> %.3f px\n",
+              c0, c1, rot0, rot1, tr0, tr1, st0, st1, da0, da1, dir0, dir1, re0, re1);
   EXPECT_LT(c1, 0.1 * c0) << "feature-metric error";
   EXPECT_LT(rot1, 0.6 * rot0) << "rotation error";
   EXPECT_LT(re1, 0.5 * re0) << "pose reprojection error";
+  // Translation with the scale gauge fixed: its direction, and its best per-batch scale both
+  // improve (by about 17% here; the raw error hardly changes). With the scale taken from the
+  // estimated depth instead it gets worse on this scene: the steps move the depths' overall
+  // scale more than the translation's, so that one is printed, not asserted.
+  EXPECT_LT(dir1, 0.9 * dir0) << "translation direction error";
+  EXPECT_LT(st1, 0.9 * st0) << "scale-aligned translation error";
   expect_all_finite(r);
 }
 
