@@ -83,33 +83,58 @@ void main() {
       const vec3 ggt = -vec3(yv[yo], yv[yo + 1], yv[yo + 2]), ggr = -vec3(yv[yo + 3], yv[yo + 4], yv[yo + 5]);
       const vec3 gwt = vec3(gpix[wo], gpix[wo + 1], gpix[wo + 2]), gwr = vec3(gpix[wo + 3], gpix[wo + 4], gpix[wo + 5]);
       const mat3 Bt = transpose(Bm);
+      // As in ba_accum: J = gx a0 + gy a1, a_i = (P_i, X x P_i), Jd = (gx, gy) . pa. Per channel
+      // dL/d(gx, gy) = Km (gx, gy) + r kv and dL/dr = (gx, gy) . kv + dL/d|r| sign(r), with the
+      // 2x2 Km and kv formed once per pair; the geometry's gradient follows from the channel
+      // sums Q = sum g g^T and u = sum g r after the loop.
+      const vec3 t0 = G.P0, t1 = G.P1, r0 = cross(G.X, t0), r1 = cross(G.X, t1);
+      const vec2 pa = vec2(dot(t0, G.a), dot(t1, G.a));
+      const vec3 h0t = A * t0 + Bm * r0, h0r = Bt * t0 + Cm * r0;  // dL/dH_ss a_0
+      const vec3 h1t = A * t1 + Bm * r1, h1r = Bt * t1 + Cm * r1;
+      const float G00 = dot(t0, h0t) + dot(r0, h0r), G01 = dot(t0, h1t) + dot(r0, h1r);
+      const float G11 = dot(t1, h1t) + dot(r1, h1r);
+      const vec2 yh = vec2(dot(t0, ggt) + dot(r0, ggr), dot(t1, ggt) + dot(r1, ggr));
+      const vec2 wh = vec2(dot(t0, gwt) + dot(r0, gwr), dot(t1, gwt) + dot(r1, gwr));
+      const float k00 = 2.0 * (G00 + wh.x * pa.x + gh * pa.x * pa.x);
+      const float k01 = 2.0 * G01 + wh.x * pa.y + wh.y * pa.x + 2.0 * gh * pa.x * pa.y;
+      const float k11 = 2.0 * (G11 + wh.y * pa.y + gh * pa.y * pa.y);
+      const vec2 kv = yh + ge * pa;
+      float qxx = 0.0, qxy = 0.0, qyy = 0.0, ux = 0.0, uy = 0.0;
       const uint base = (bl * S + s) * p.C * N;  // fg and gv are views from batch b0
       for (uint c = 0; c < p.C; ++c) {
         vec3 val, du, dv;
         ba_sample(fg, int(base + c * N), int(p.W), G, val, du, dv);
         const uint to = (b * p.C + c) * N + pp;
-        const float r = val.x - texelFetch(ft, int(to)).x;
-        const vec3 Jt = val.y * G.P0 + val.z * G.P1;
-        const vec3 Jr = cross(G.X, Jt);
-        const float Jd = dot(Jt, G.a);
-        const float gr = ge * Jd + gmi[b * p.C + c] * sign(r) + dot(Jt, ggt) + dot(Jr, ggr);
+        const float r = val.x - texelFetch(ft, int(to)).x, gx = val.y, gy = val.z;
+        const float gr = gx * kv.x + gy * kv.y + gmi[b * p.C + c] * sign(r);
         float ggx = 0.0, ggy = 0.0;
         if (!stopj) {
-          const vec3 gJt = r * ggt + Jd * gwt + 2.0 * (A * Jt + Bm * Jr);
-          const vec3 gJr = r * ggr + Jd * gwr + 2.0 * (Bt * Jt + Cm * Jr);
-          const float gJd = 2.0 * gh * Jd + ge * r + dot(Jt, gwt) + dot(Jr, gwr);
-          const vec3 gB = gJt + cross(gJr, G.X) + gJd * G.a;
-          gX += cross(Jt, gJr);
-          ga += Jt * gJd;
-          gP0 += val.y * gB;
-          gP1 += val.z * gB;
-          ggx = dot(gB, G.P0);
-          ggy = dot(gB, G.P1);
+          ggx = k00 * gx + k01 * gy + r * kv.x;
+          ggy = k01 * gx + k11 * gy + r * kv.y;
+          qxx += gx * gx;
+          qxy += gx * gy;
+          qyy += gy * gy;
+          ux += gx * r;
+          uy += gy * r;
         }
         gu += gr * du.x + ggx * du.y + ggy * du.z;
         gv += gr * dv.x + ggx * dv.y + ggy * dv.z;
         gvo[base + c * N + pp].xyz = vec3(gr, ggx, ggy);  // .w is never read
         gft[to] -= gr;
+      }
+      if (!stopj) {
+        // dL/da_i from H_ss = A Q A^T, g_s = A u, w = A Q pa; dL/dpa from w, h = pa^T Q pa, e = pa . u.
+        const vec2 qp = vec2(qxx * pa.x + qxy * pa.y, qxy * pa.x + qyy * pa.y);
+        const vec3 g0t = 2.0 * (qxx * h0t + qxy * h1t) + ux * ggt + qp.x * gwt;
+        const vec3 g0r = 2.0 * (qxx * h0r + qxy * h1r) + ux * ggr + qp.x * gwr;
+        const vec3 g1t = 2.0 * (qxy * h0t + qyy * h1t) + uy * ggt + qp.y * gwt;
+        const vec3 g1r = 2.0 * (qxy * h0r + qyy * h1r) + uy * ggr + qp.y * gwr;
+        const vec2 gpa = vec2(qxx * wh.x + qxy * wh.y, qxy * wh.x + qyy * wh.y) + 2.0 * gh * qp + ge * vec2(ux, uy);
+        // t_i = P_i, r_i = X x P_i, pa_i = P_i . a.
+        gP0 = g0t + cross(g0r, G.X) + gpa.x * G.a;
+        gP1 = g1t + cross(g1r, G.X) + gpa.y * G.a;
+        gX = cross(t0, g0r) + cross(t1, g1r);
+        ga = gpa.x * t0 + gpa.y * t1;
       }
       const float X = G.X.x, Y = G.X.y, Z = G.X.z, Z2 = Z * Z, Z3 = Z2 * Z, fx = Kl.x, fy = Kl.y;
       gX.x += gP0.z * (-fx / Z2) + gu * fx / Z;
