@@ -79,6 +79,10 @@ static const Case kCases[] = {
     {2, 6, 8, 16, 5, 3, 1, 1, true, true},     {2, 5, 12, 8, 7, 3, 1, 1, false, false},
     {2, 6, 8, 8, 10, 1, 2, 0, false, false},
     {2, 8, 6, 8, 12, 1, 1, 0, false, true},    // 1x1, channels a multiple of 4: vec4 weight reads
+    // Output rows whose taps reach the zero padding run with fewer kernel rows: one-row images,
+    // 7x7 at stride 1 (several row groups).
+    {2, 8, 1, 6, 5, 3, 1, 1, false, true},     {1, 3, 9, 10, 4, 7, 1, 3, false, false},
+    {2, 5, 1, 9, 6, 3, 2, 1, false, true},
 };
 
 TEST_F(Conv2d, MatchesReference) {
