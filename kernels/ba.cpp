@@ -27,6 +27,8 @@ BALevelOp::BALevelOp(Device& dev, int b, int s, int c, int h, int w, const BAOpt
   VKDBA_CHECK(C <= 256, "BA level: ", C, " channels; at most 256 are supported");
   VKDBA_CHECK(o.iterations >= 1, "BA level: iterations must be >= 1, got ", o.iterations);
   const int64_t N = static_cast<int64_t>(H) * W;
+  // The backward's gather lists hold pixel indices and offsets as floats (exact below 2^24).
+  VKDBA_CHECK(N < (int64_t{1} << 24), "BA level of size ", H, "x", W, ": at most 2^24 pixels are supported");
   G_ = ceil_div(N, 64);
   n_ = 6 * S;
   K1_ = 27 * S + C + 3;
