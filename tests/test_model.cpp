@@ -197,7 +197,7 @@ static void check_step(Device& dev, BAMode mode, double tol) {
   }
   // Away from the identity pose: there every sample sits on a pixel centre, where the warp's
   // derivative is one-sided (spec) and central differences would straddle the kink.
-  ps.value("pose.pose_2.bias").upload(std::vector<float>{30, 10, -20, 2, -3, 1});
+  ps.value("pose.pose_2.bias").upload(std::vector<float>{8, 3, -5, 2, -3, 1});
   m.upload(in);
   auto& ex = m.executor();
   {

@@ -61,7 +61,8 @@ options:
 struct Args {
   std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out;
   int64_t steps = 0, profile_step = -1, max_images = -1;
-  double minutes = -1, lr = 2e-4, pose_lr_scale = 1, max_depth = 100;
+  double minutes = -1, lr = 2e-4, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01;
+  bool normalise_depth = true;
   int epochs = 20, batch = 4, checkpoint_every = 100, picture_every = 100, val_every = 200, ba_iterations = 0;
   uint64_t seed = 0;
   bool resume = false, check_ops = false, progress = true;
@@ -98,6 +99,8 @@ static Args parse(int argc, char** argv) {
       else if (f == "--batch") a.batch = std::stoi(value("--batch"));
       else if (f == "--lr") a.lr = std::stod(value("--lr"));
       else if (f == "--max-depth") a.max_depth = std::stod(value("--max-depth"));
+      else if (f == "--depth-norm") a.normalise_depth = value("--depth-norm") != "none";
+      else if (f == "--translation-scale") a.translation_scale = std::stod(value("--translation-scale"));
       else if (f == "--pose-lr-scale") a.pose_lr_scale = std::stod(value("--pose-lr-scale"));
       else if (f == "--seed") a.seed = std::stoull(value("--seed"));
       else if (f == "--checkpoint-every") a.checkpoint_every = std::stoi(value("--checkpoint-every"));
@@ -126,6 +129,8 @@ static model::ModelConfig model_config(const Args& a) {
   m.batch = a.batch;
   m.seed = a.seed;
   m.max_depth = static_cast<float>(a.max_depth);
+  m.translation_scale = static_cast<float>(a.translation_scale);
+  m.normalise_depth = a.normalise_depth;
   if (a.ba_iterations > 0) m.ba_options.iterations = a.ba_iterations;
   return m;
 }

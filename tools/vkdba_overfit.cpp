@@ -10,10 +10,20 @@
 #include <map>
 #include <string>
 
+#include <fstream>
+#include <sstream>
+
+#include <Eigen/Dense>
+#include <opencv2/imgproc.hpp>
+
 #include "host/data/gen/dataset.h"
+#include "host/data/image_io.h"
+#include "kernels/photometric_ref.h"
+#include "kernels/warp_ref.h"
 #include "host/eval/drivers.h"
 #include "host/model/model.h"
 #include "host/runtime/runtime.h"
+#include "host/train/checkpoint.h"
 #include "host/train/trainer.h"
 
 using namespace vkdba;
@@ -33,11 +43,162 @@ static double identity_l1(const model::StepInputs& in) {
   return s / n;
 }
 
+// The data's conventions checked with the generator's exact answers: the first batch's sources
+// warped into the target with the exact depth and the exact relative pose must match the
+// target far better than the unwarped sources, and better than with half or double the
+// translation. A frame-order, pose-direction or intrinsics mismatch shows up here at once.
+// The exact pose mapping the target's camera to that of the frame `offset` frames away.
+static Eigen::Matrix4d exact_pose(const std::string& root, const std::string& id, int offset) {
+  std::istringstream is(id);
+  std::string drive;
+  long frame = 0;
+  is >> drive >> frame;
+  std::ifstream pf(root + "/" + drive + "/exact/poses_cam0.txt");
+  std::vector<Eigen::Matrix4d> P;
+  std::string line;
+  while (std::getline(pf, line)) {
+    std::istringstream ls(line);
+    Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
+    for (int k = 0; k < 12; ++k) ls >> T(k / 4, k % 4);
+    P.push_back(T);
+  }
+  return P.at(frame + offset).inverse() * P.at(frame);
+}
+
+static void gt_check(const std::string& root, const data::Batch& b, const model::StepInputs& in, int S) {
+  const int B = b.B, H = b.H, W = b.W, mid = b.S / 2;
+  ref::ImageDims id{B, 3, H, W};
+  std::vector<double> target(in.target.begin(), in.target.end());
+  auto loss_of = [&](double tscale, bool flat, bool ident) {
+    std::vector<std::vector<double>> reproj, identity, masks;
+    for (int s = 0; s < S; ++s) {
+      std::vector<double> depth(static_cast<size_t>(B) * H * W), pose(static_cast<size_t>(B) * S * 16);
+      for (int bi = 0; bi < B; ++bi) {
+        std::istringstream is(b.ids[bi]);
+        std::string drive, side;
+        long frame = 0;
+        is >> drive >> frame >> side;
+        char name[32];
+        std::snprintf(name, sizeof name, "%010ld.png", frame);
+        cv::Mat d = data::load_depth_png(root + "/" + drive + "/exact/depth_0" + (side == "r" ? "3" : "2") + "/" + name);
+        cv::resize(d, d, cv::Size(W, H), 0, 0, cv::INTER_NEAREST);
+        double mean = 0;
+        for (int y = 0; y < H; ++y)
+          for (int x = 0; x < W; ++x) {
+            float v = d.at<float>(y, x);
+            if (v <= 0) v = 200;  // sky or beyond the PNG's range
+            depth[(static_cast<size_t>(bi) * H + y) * W + x] = v;
+            mean += v;
+          }
+        mean /= H * W;
+        if (flat)
+          for (int k = 0; k < H * W; ++k) depth[static_cast<size_t>(bi) * H * W + k] = mean;
+        std::ifstream pf(root + "/" + drive + "/exact/poses_cam0.txt");
+        std::vector<Eigen::Matrix4d> P;
+        std::string line;
+        while (std::getline(pf, line)) {
+          std::istringstream ls(line);
+          Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
+          for (int k = 0; k < 12; ++k) ls >> T(k / 4, k % 4);
+          P.push_back(T);
+        }
+        // Loader frame order: sources in time order around the target.
+        std::vector<long> src;
+        for (int f = 0; f < b.S; ++f)
+          if (f != mid) src.push_back(frame + f - mid);
+        for (int k = 0; k < S; ++k) {
+          Eigen::Matrix4d T = P.at(src[k]).inverse() * P.at(frame);
+          T.block<3, 1>(0, 3) *= tscale;
+          if (ident) T = Eigen::Matrix4d::Identity();
+          for (int e = 0; e < 16; ++e) pose[(static_cast<size_t>(bi) * S + k) * 16 + e] = T(e / 4, e % 4);
+        }
+      }
+      std::vector<double> srcimg(in.sources[s].begin(), in.sources[s].end()), warped, mask;
+      std::vector<double> Kd(in.K.begin(), in.K.end());
+      ref::warp_forward({B, 3, H, W, S, s}, srcimg, depth, pose, Kd, warped, mask);
+      reproj.push_back(ref::photometric_map(id, warped, target, 0.85));
+      identity.push_back(ref::photometric_map(id, srcimg, target, 0.85));
+      masks.push_back(mask);
+    }
+    double sum = 0;
+    const size_t n = reproj[0].size();
+    for (size_t i = 0; i < n; ++i) {
+      double m = 1e9;
+      for (int s = 0; s < S; ++s) m = std::min(m, reproj[s][i]);
+      sum += m;
+    }
+    return sum / n;
+  };
+  std::printf("per-pixel min photometric error over sources (no automask):\n"
+              "  exact depth + exact pose   %.5f\n  identity (unwarped)        %.5f\n"
+              "  exact depth, t x0.5        %.5f\n  exact depth, t x2          %.5f\n"
+              "  flat depth + exact pose    %.5f\n  exact depth, t x -1        %.5f\n",
+              loss_of(1, false, false), loss_of(1, false, true), loss_of(0.5, false, false), loss_of(2, false, false),
+              loss_of(1, true, false), loss_of(-1, false, false));
+  std::printf("flat depth, exact pose with its translation scaled by k:\n");
+  for (double k : {0.0, 0.003, 0.01, 0.03, 0.1, 0.3, 0.6, 1.0, 1.5})
+    std::printf("  k %.3f: %.5f (exact depth: %.5f)\n", k, loss_of(k, true, false), loss_of(k, false, false));
+}
+
+// The pose network of a checkpoint on consecutive frames of a sequence: the cosine between its
+// translation and the exact one, and both sizes. ATE says whether poses are good; this says why
+// not (no motion predicted, a random direction, or the wrong sign).
+static void pose_check(Device& dev, const std::string& ckpt, const model::ModelConfig& m, const std::string& images,
+                       const std::string& poses_file, int stride_name) {
+  graph::ParamStore params;
+  model::register_parameters(params, m);
+  params.allocate(dev);
+  train::load_weights(ckpt, params, m.to_metadata());
+  model::PoseInference net(dev, params, m, 4);
+  std::vector<Eigen::Matrix4d> P;
+  {
+    std::ifstream pf(poses_file);
+    std::string line;
+    while (std::getline(pf, line)) {
+      std::istringstream ls(line);
+      Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
+      for (int k = 0; k < 12; ++k) ls >> T(k / 4, k % 4);
+      P.push_back(T);
+    }
+  }
+  auto planes = [&](int i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "%0*d.png", stride_name, i);
+    cv::Mat rgb = data::load_image(images + "/" + name), r;
+    cv::resize(rgb, r, cv::Size(m.width, m.height), 0, 0, cv::INTER_AREA);
+    std::vector<float> p(static_cast<size_t>(3) * m.height * m.width);
+    for (int y = 0; y < m.height; ++y)
+      for (int x = 0; x < m.width; ++x)
+        for (int c = 0; c < 3; ++c) p[(static_cast<size_t>(c) * m.height + y) * m.width + x] = r.at<cv::Vec3f>(y, x)[c];
+    return p;
+  };
+  double cs = 0, np = 0, ng = 0;
+  int n = 0;
+  for (int i = 0; i + 4 < static_cast<int>(P.size()) && n < 40; i += 4) {
+    std::vector<std::pair<std::vector<float>, std::vector<float>>> pairs;
+    for (int k = 0; k < 4; ++k) pairs.push_back({planes(i + k), planes(i + k + 1)});
+    auto T = net.run(pairs);
+    for (int k = 0; k < 4; ++k, ++n) {
+      const Eigen::Vector3d tp(T[k][3], T[k][7], T[k][11]);
+      const Eigen::Vector3d tg = (P[i + k + 1].inverse() * P[i + k]).block<3, 1>(0, 3);
+      cs += tp.dot(tg) / (tp.norm() * tg.norm() + 1e-12);
+      np += tp.norm();
+      ng += tg.norm();
+      if (n < 6) std::printf("  pair %d: predicted t (%.5f %.5f %.5f), exact (%.4f %.4f %.4f)\n", i + k, tp[0], tp[1], tp[2], tg[0], tg[1], tg[2]);
+    }
+  }
+  std::printf("%s: %d pairs, mean cosine(predicted t, exact t) %.3f, mean |t| predicted %.5f, exact %.4f\n",
+              images.c_str(), n, cs / n, np / n, ng / n);
+}
+
 int main(int argc, char** argv) {
   try {
     std::string data = "runs/data", ba = "off";
     int steps = 40;
-    bool baselines = false;
+    bool baselines = false, gtcheck = false;
+    std::string posecheck;
+    double tscale = 0.01;
+    bool nonorm = false;
     double lr = 2e-4, pose_lr_scale = 1;
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
@@ -51,12 +212,18 @@ int main(int argc, char** argv) {
       else if (f == "--pose-lr-scale") pose_lr_scale = std::stod(val());
       else if (f == "--ba") ba = val();
       else if (f == "--baselines") baselines = true;
+      else if (f == "--gt-check") gtcheck = true;
+      else if (f == "--pose-check") posecheck = val();
+      else if (f == "--translation-scale") tscale = std::stod(val());
+      else if (f == "--depth-norm") nonorm = val() == "none";
       else fail("unknown option '", f, "' (--data DIR, --steps N, --lr X, --pose-lr-scale X, --ba off|on|prior, --baselines)");
     }
     Device dev;
     train::TrainConfig tc;
     tc.model = model::preset_config("cpu");
     tc.model.ba = model::parse_ba_mode(ba);
+    tc.model.translation_scale = static_cast<float>(tscale);
+    tc.model.normalise_depth = !nonorm;
     const auto ds = data::generate_default_dataset(data, 0, tc.model.height, tc.model.width);
     tc.data.root = ds.root;
     tc.data.split_file = ds.train_split;
@@ -68,6 +235,12 @@ int main(int argc, char** argv) {
     tc.lr = static_cast<float>(lr);
     tc.pose_lr_scale = static_cast<float>(pose_lr_scale);
     tc.progress = false;
+    if (!posecheck.empty()) {
+      pose_check(dev, posecheck, tc.model, ds.odometry_root + "/sequences/09/image_2", ds.odometry_root + "/poses/09.txt", 6);
+      pose_check(dev, posecheck, tc.model, ds.root + "/2011_09_26/2011_09_26_drive_0001_sync/image_02/data",
+                 ds.root + "/2011_09_26/2011_09_26_drive_0001_sync/exact/poses_cam0.txt", 10);
+      return 0;
+    }
     if (baselines) {
       // The evaluation path scored with known answers: the ground truth itself (~0), a flat
       // map, and an inverse-of-row ground plane (near at the bottom), which must beat flat.
@@ -101,6 +274,10 @@ int main(int argc, char** argv) {
     if (!loader.next(b)) fail("the training split ", ds.train_split, " has no batch");
     const auto in = model::make_step_inputs(b, tc.model);
     std::printf("identity min-L1 over sources: %.5f (x0.15 + SSIM share in the loss)\n", identity_l1(in));
+    if (gtcheck) {
+      gt_check(ds.root, b, in, tc.model.sources);
+      return 0;
+    }
     auto& P = tr.params();
     auto group = [](const std::string& n) {
       if (n.rfind("encoder.", 0) == 0) return "depth_encoder";
@@ -109,8 +286,16 @@ int main(int argc, char** argv) {
       if (n.rfind("ba.", 0) == 0) return "ba";
       return "other";
     };
+    for (int k = 0; k < 2; ++k) {
+      const Eigen::Matrix4d T = exact_pose(ds.root, b.ids[0], k == 0 ? -1 : 1);
+      std::printf("exact pose of batch 0 source %d: t = (%.4f %.4f %.4f)\n", k, T(0, 3), T(1, 3), T(2, 3));
+    }
     for (int s = 1; s <= steps; ++s) {
       auto t = tr.step(in);
+      {
+        auto T = tr.model().executor().tensor(tr.model().pose_out).download();
+        std::printf("  t(b0,s0) = (%.5f %.5f %.5f) t(b0,s1) = (%.5f %.5f %.5f)\n", T[3], T[7], T[11], T[19], T[23], T[27]);
+      }
       std::map<std::string, double> g;
       const auto grads = P.grads().download();
       for (size_t i = 0; i < P.size(); ++i) {

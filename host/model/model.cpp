@@ -89,6 +89,8 @@ std::map<std::string, std::string> ModelConfig::to_metadata() const {
   m["model.ba.prior_weight"] = num(prior_weight);
   m["model.depth_range"] = num(min_depth) + "," + num(max_depth);
   m["model.scales"] = std::to_string(scales);
+  m["model.translation_scale"] = num(translation_scale);
+  m["model.normalise_depth"] = normalise_depth ? "mean" : "none";
   m["model.smoothness_weight"] = num(smoothness_weight);
   m["model.photometric"] = std::string(photometric.reduce == ops::SourceReduce::Min ? "min" : "sum") +
                            (photometric.automask ? ";automask" : "") + ";alpha=" + num(photometric.alpha);
@@ -124,9 +126,15 @@ StepInputs make_step_inputs(const data::Batch& b, const ModelConfig& cfg) {
     std::memcpy(in.target.data() + bi * plane, frame(b.images, mid), plane * 4);
     for (int s = 0; s < S; ++s) {
       std::memcpy(in.sources[s].data() + bi * plane, frame(b.images, order[s + 1]), plane * 4);
+      // Each pair in time order, earlier frame first (Monodepth2's choice): the network then
+      // always sees forward motion; the graph inverts its pose for sources before the target.
+      // Fed (target, source) instead, it must tell the previous frame from the next one by
+      // content before the two can disagree, and early on it predicts the same motion for both
+      // (seen: +z for both while the next frame's is -z), so one source is always mis-warped.
       float* dst = in.pairs.data() + (static_cast<size_t>(bi) * S + s) * 2 * plane;
-      const float* t = frame(b.images_aug, mid);
-      const float* u = frame(b.images_aug, order[s + 1]);
+      const bool earlier = order[s + 1] < mid;
+      const float* t = frame(b.images_aug, earlier ? order[s + 1] : mid);
+      const float* u = frame(b.images_aug, earlier ? mid : order[s + 1]);
       for (size_t i = 0; i < plane; ++i) dst[i] = norm(t[i]), dst[plane + i] = norm(u[i]);
     }
   }
@@ -166,6 +174,31 @@ Value pose_vec(Graph& g, const std::string& name, Value p, int B, int S) {
              std::vector<Value>{p}};
   g.add(std::move(n));
   return T;
+}
+
+Value pose_inverse(Graph& g, const std::string& name, Value T) {
+  Value y = g.value(name + ".out", g.shape(T));
+  NodeSpec n{name, "se3_inverse", {T}, {y},
+             [=](const Ctx& c) { ops::se3_inverse_forward(c.rec, c.t(T), c.t(y)); },
+             [=](const Ctx& c) { ops::se3_inverse_backward(c.rec, c.t(T), c.g(y), c.g(T)); },
+             std::vector<Value>{T}};
+  g.add(std::move(n));
+  return y;
+}
+
+// The pose network's poses for pairs in time order -> poses mapping the target to each source:
+// the first `earlier` sources precede the target, so their pair was (source, target) and their
+// pose is inverted.
+Value target_to_source_poses(Layers& L, const std::string& name, Value T, int earlier) {
+  const Shape s = L.shape(T);
+  const int B = static_cast<int>(s[0]), S = static_cast<int>(s[1]);
+  if (earlier <= 0) return T;
+  Value flat = L.reshape(name + ".flat", T, {B, S * 16, 1, 1});
+  Value inv = L.reshape(name + ".inv_flat", pose_inverse(L.graph(), name + ".inverse", T), {B, S * 16, 1, 1});
+  std::vector<Value> parts = {L.channels(name + ".earlier", inv, 0, earlier * 16)};
+  if (earlier < S) parts.push_back(L.channels(name + ".later", flat, earlier * 16, (S - earlier) * 16));
+  Value all = parts.size() == 1 ? parts[0] : L.concat(name + ".cat", parts);
+  return L.reshape(name + ".out", all, {B, S, 4, 4});
 }
 
 Warped warp(Graph& g, const std::string& name, Value src, Value depth, Value pose, int s, Value K) {
@@ -332,13 +365,15 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   std::vector<Value> disps = depth_decoder(L, "depth", tfeat, H, W, cfg.decoder);
   // T0 = pose(I_t, I_s), one pair per source
   std::vector<Value> penc = resnet18_encoder(L, "pose_encoder", h.pairs, cfg.pose_encoder);
-  Value T0 = pose_vec(g, "pose_vec", pose_decoder(L, "pose", penc[4], cfg.pose_channels), B, S);
+  Value T0 = pose_vec(g, "pose_vec", pose_decoder(L, "pose", penc[4], cfg.pose_channels, cfg.translation_scale / 0.01f), B, S);
+  T0 = target_to_source_poses(L, "pose_order", T0, (S + 1) / 2);
 
   std::vector<Value> depth(cfg.scales);
   for (int s = 0; s < cfg.scales; ++s) {
     const std::string n = "depth_" + std::to_string(s);
     Value d = s == 0 ? disps[0] : L.resize(n + ".up", disps[s], ops::Resample::Bilinear, H, W);
-    depth[s] = mean_norm(g, n + ".norm", disp_to_depth(g, n + ".from_disp", d, cfg.min_depth, cfg.max_depth));
+    depth[s] = disp_to_depth(g, n + ".from_disp", d, cfg.min_depth, cfg.max_depth);
+    if (cfg.normalise_depth) depth[s] = mean_norm(g, n + ".norm", depth[s]);
   }
   Value T = T0, D_hat = depth[0];
   if (ba) {
@@ -476,7 +511,7 @@ PoseInference::PoseInference(Device& dev, graph::ParamStore& params, const Model
   Layers L(*graph_, cfg.seed, false);
   in_ = graph_->input("pairs", {batch, 6, cfg.height, cfg.width});
   auto penc = resnet18_encoder(L, "pose_encoder", in_, cfg.pose_encoder);
-  pose_ = pose_vec(*graph_, "pose_vec", pose_decoder(L, "pose", penc[4], cfg.pose_channels), batch, 1);
+  pose_ = pose_vec(*graph_, "pose_vec", pose_decoder(L, "pose", penc[4], cfg.pose_channels, cfg.translation_scale / 0.01f), batch, 1);
   graph_->keep(pose_);
   graph::ExecutorOptions eo;
   eo.backward = false;

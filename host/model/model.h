@@ -44,6 +44,8 @@ struct ModelConfig {
   BAOptions ba_options;       // levels, iterations, ...; depth_prior is set by BAMode::Prior
   double prior_weight = 0.1;  // mu of the depth prior in BAMode::Prior
   float min_depth = 0.1f, max_depth = 100.0f;
+  float translation_scale = 0.01f;  // t = translation_scale * v
+  bool normalise_depth = true;       // divide depth by its per-image mean before BA and warping
   int scales = 4;
   float smoothness_weight = 1e-3f;
   ops::PhotometricLossOptions photometric = default_photometric();

@@ -72,13 +72,17 @@ std::vector<Value> feature_pyramid(Layers& L, const std::string& prefix, const s
   return f;
 }
 
-Value pose_decoder(Layers& L, const std::string& prefix, Value feat, int ch) {
+Value pose_decoder(Layers& L, const std::string& prefix, Value feat, int ch, float translation_gain) {
   const std::string p = prefix + ".";
   Value y = L.act(p + "squeeze_relu", L.conv(p + "squeeze", feat, ch, 1, 1, true), Activation::ReLU);
   y = L.act(p + "pose_0_relu", L.conv(p + "pose_0", y, ch, 3, 1, true), Activation::ReLU);
   y = L.act(p + "pose_1_relu", L.conv(p + "pose_1", y, ch, 3, 1, true), Activation::ReLU);
   y = L.conv(p + "pose_2", y, 6, 1, 1, true);
   y = L.global_avgpool(p + "mean", y);
+  if (translation_gain != 1.0f) {
+    Value t = L.scale(p + "translation_gain", L.channels(p + "translation", y, 0, 3), translation_gain);
+    y = L.concat(p + "gained", {t, L.channels(p + "rotation", y, 3, 3)});
+  }
   return L.reshape(p + "vec", y, {L.shape(y)[0], 6});
 }
 

@@ -39,6 +39,6 @@ std::vector<Value> feature_pyramid(Layers& L, const std::string& prefix, const s
 
 // The last encoder map [N, C, h, w] -> [N, 6] pose vectors (tx, ty, tz, rx, ry, rz), before
 // the 0.01 scale that ops::pose_vec_forward applies.
-Value pose_decoder(Layers& L, const std::string& prefix, Value feat, int ch = 256);
+Value pose_decoder(Layers& L, const std::string& prefix, Value feat, int ch = 256, float translation_gain = 1.0f);
 
 }  // namespace vkdba::model

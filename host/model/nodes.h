@@ -14,6 +14,11 @@ Value mean_norm(Graph& g, const std::string& name, Value x);
 Value reciprocal(Graph& g, const std::string& name, Value x);
 // [B*S, 6] pose-network vectors -> [B, S, 4, 4] poses.
 Value pose_vec(Graph& g, const std::string& name, Value p, int B, int S);
+// T^-1 per [..., 4, 4] pose.
+Value pose_inverse(Graph& g, const std::string& name, Value T);
+// [B, S, 4, 4] poses of time-ordered pairs -> target-to-source poses (the first `earlier`
+// sources precede the target: their poses are inverted).
+Value target_to_source_poses(Layers& L, const std::string& name, Value T, int earlier);
 struct Warped {
   Value image, mask;
 };

@@ -75,6 +75,16 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
     out[name] = x;
     finite = finite && std::isfinite(x);
   }
+  // Mean |t| of the poses before and after the BA layer: with mean-normalised depth, the
+  // translation's size says whether the warp sees motion at all (the log's early warning).
+  auto mean_t = [&](graph::Value v) {
+    const auto T = ex.tensor(v).download();
+    double s = 0;
+    for (size_t i = 0; i + 16 <= T.size(); i += 16) s += std::sqrt(T[i + 3] * T[i + 3] + T[i + 7] * T[i + 7] + T[i + 11] * T[i + 11]);
+    return s / std::max<size_t>(1, T.size() / 16);
+  };
+  out["pose_t"] = mean_t(model_->pose_init);
+  if (cfg_.model.ba != model::BAMode::Off) out["pose_t_ba"] = mean_t(model_->pose_out);
   const auto norm = norm_result_.download();
   out["grad_norm"] = norm[1];
   finite = finite && std::isfinite(norm[1]);
