@@ -2,6 +2,7 @@
 // from tools/gen_model_golden.py: outputs, every parameter gradient, batch-norm running
 // statistics); (2) one training step of the full model (BA on) at tiny sizes, whose parameter
 // gradients match central finite differences of the loss.
+#include <Eigen/Dense>
 #include <cmath>
 #include <functional>
 
@@ -300,4 +301,41 @@ static void check_chain(Device& dev, Chain chain) {
 
 TEST_F(ModelTest, LossChainGradients) {
   for (Chain c : {Chain::Depth, Chain::Disp, Chain::DispNorm, Chain::DispNormUp, Chain::Smooth, Chain::All}) check_chain(dev, c);
+}
+
+// The model's pose with BA (the layer refining the pose network's on one source): a pose of
+// SE(3), different from the network's alone on textured frames that differ, and K is required.
+TEST_F(ModelTest, PoseInferenceWithBA) {
+  ModelConfig cfg = preset_config("tiny");
+  cfg.ba = BAMode::On;
+  ParamStore ps;
+  register_parameters(ps, cfg);
+  ps.allocate(dev);
+  const int H = cfg.height, W = cfg.width;
+  std::vector<std::pair<std::vector<float>, std::vector<float>>> pairs;
+  for (int i = 0; i < 2; ++i) {
+    pairs.push_back({pattern(1, H, W, 0.0, 7 + i), pattern(1, H, W, 0.7, 7 + i)});
+  }
+  const std::vector<float> K1 = {0.8f * W, 0, 0.5f * (W - 1), 0, 0.8f * W, 0.5f * (H - 1), 0, 0, 1};
+  std::vector<float> K = K1;
+  K.insert(K.end(), K1.begin(), K1.end());
+  PoseInference with_ba(dev, ps, cfg, 2);
+  ModelConfig off = cfg;
+  off.ba = BAMode::Off;
+  PoseInference alone(dev, ps, off, 2);
+  EXPECT_THROW(with_ba.run(pairs), Error);
+  const auto Tb = with_ba.run(pairs, K), Tn = alone.run(pairs);
+  double moved = 0;
+  for (int i = 0; i < 2; ++i) {
+    Eigen::Matrix3d R;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c) {
+        ASSERT_TRUE(std::isfinite(Tb[i][r * 4 + c]));
+        if (c < 3) R(r, c) = Tb[i][r * 4 + c];
+        moved += std::abs(Tb[i][r * 4 + c] - Tn[i][r * 4 + c]);
+      }
+    EXPECT_LT((R * R.transpose() - Eigen::Matrix3d::Identity()).norm(), 1e-4);
+    EXPECT_EQ(Tb[i][15], 1.0f);
+  }
+  EXPECT_GT(moved, 1e-4) << "the BA layer did not change the pose network's pose";
 }

@@ -14,6 +14,8 @@
 #include <vector>
 
 #include "host/data/gen/dataset.h"
+#include "host/data/intrinsics.h"
+#include "host/data/odometry.h"
 #include "host/eval/drivers.h"
 #include "host/eval/infer_io.h"
 #include "host/eval/report.h"
@@ -44,6 +46,8 @@ options:
   --lr X               Adam learning rate (default 2e-4)
   --pose-lr-scale X    the pose networks' learning rate is lr times X (default 1)
   --max-depth X        depth of disparity 0 (default 100, Monodepth2's)
+  --depth-norm depth|disp|none  what BA and the warp see: depth / its mean, disparity / its mean, or raw depth
+  --translation-scale X  t = X v for the pose network's 6-vector v (rotation stays 0.01 w)
   --seed N             seed of initialisation, data order and augmentation (default 0)
   --resume             continue from the run's checkpoint
   --checkpoint-every N steps between checkpoints (default 100)
@@ -62,7 +66,7 @@ struct Args {
   std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out;
   int64_t steps = 0, profile_step = -1, max_images = -1;
   double minutes = -1, lr = 2e-4, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01;
-  bool normalise_depth = true;
+  std::string depth_norm = "depth";
   int epochs = 20, batch = 4, checkpoint_every = 100, picture_every = 100, val_every = 200, ba_iterations = 0;
   uint64_t seed = 0;
   bool resume = false, check_ops = false, progress = true;
@@ -99,7 +103,7 @@ static Args parse(int argc, char** argv) {
       else if (f == "--batch") a.batch = std::stoi(value("--batch"));
       else if (f == "--lr") a.lr = std::stod(value("--lr"));
       else if (f == "--max-depth") a.max_depth = std::stod(value("--max-depth"));
-      else if (f == "--depth-norm") a.normalise_depth = value("--depth-norm") != "none";
+      else if (f == "--depth-norm") a.depth_norm = value("--depth-norm");
       else if (f == "--translation-scale") a.translation_scale = std::stod(value("--translation-scale"));
       else if (f == "--pose-lr-scale") a.pose_lr_scale = std::stod(value("--pose-lr-scale"));
       else if (f == "--seed") a.seed = std::stoull(value("--seed"));
@@ -130,7 +134,7 @@ static model::ModelConfig model_config(const Args& a) {
   m.seed = a.seed;
   m.max_depth = static_cast<float>(a.max_depth);
   m.translation_scale = static_cast<float>(a.translation_scale);
-  m.normalise_depth = a.normalise_depth;
+  m.depth_norm = model::parse_depth_norm(a.depth_norm);
   if (a.ba_iterations > 0) m.ba_options.iterations = a.ba_iterations;
   return m;
 }
@@ -157,15 +161,22 @@ struct EvalOutcome {
   eval::DepthEvalResult depth, flat;
   std::vector<eval::OdometryEvalResult> pose;
   double pose_init_ate = 0;
+  double pose_network_ate = -1;  // with BA: the trained pose network alone
   std::vector<eval::ReportFrame> frames;
 };
 
-static eval::PosePredictor pose_predictor(model::PoseInference& net, const model::ModelConfig& m) {
-  return [&net, m](const std::vector<cv::Mat>& frames) {
+// K0: the sequence's camera at its own image size (the BA layer needs it at the model's).
+static eval::PosePredictor pose_predictor(model::PoseInference& net, const model::ModelConfig& m, const Eigen::Matrix3d& K0) {
+  return [&net, m, K0](const std::vector<cv::Mat>& frames) {
     std::vector<std::pair<std::vector<float>, std::vector<float>>> pairs;
-    for (size_t i = 0; i + 1 < frames.size(); ++i)
+    std::vector<float> K;
+    for (size_t i = 0; i + 1 < frames.size(); ++i) {
       pairs.push_back({to_planes(frames[i], m.height, m.width), to_planes(frames[i + 1], m.height, m.width)});
-    auto T = net.run(pairs);
+      const Eigen::Matrix3d k = data::scale_intrinsics(K0, static_cast<double>(m.width) / frames[i].cols,
+                                                       static_cast<double>(m.height) / frames[i].rows);
+      for (int e = 0; e < 9; ++e) K.push_back(static_cast<float>(k(e / 3, e % 3)));
+    }
+    auto T = net.run(pairs, K);
     // T_i maps camera-i points to camera i+1: X_{i+1} = T_i X_i, so camera i+1 to the first
     // camera is P_{i+1} = P_i T_i^-1.
     std::vector<Eigen::Matrix4d> poses = {Eigen::Matrix4d::Identity()};
@@ -180,14 +191,20 @@ static eval::PosePredictor pose_predictor(model::PoseInference& net, const model
   };
 }
 
-static double evaluate_pose_only(Device& dev, graph::ParamStore& params, const model::ModelConfig& m,
-                                 const data::GeneratedDataset& ds, bool progress, std::vector<eval::OdometryEvalResult>* out) {
+// The model's poses (with BA in the config: the BA layer's refinement of the pose network's);
+// network_only: the pose network's alone.
+static double evaluate_pose_only(Device& dev, graph::ParamStore& params, model::ModelConfig m,
+                                 const data::GeneratedDataset& ds, bool progress, std::vector<eval::OdometryEvalResult>* out,
+                                 bool network_only = false) {
+  if (network_only) m.ba = model::BAMode::Off;
   model::PoseInference net(dev, params, m, 4);
   eval::PoseEvalOptions po;
   po.progress = progress;
   double sum = 0;
   for (auto& seq : ds.odometry_sequences) {
-    auto r = eval::evaluate_pose_odometry(ds.odometry_root, seq, pose_predictor(net, m), po);
+    const auto calib = data::read_odometry_calib((fs::path(ds.odometry_root) / "sequences" / seq).string());
+    const Eigen::Matrix3d K0 = calib.P[2].block<3, 3>(0, 0);
+    auto r = eval::evaluate_pose_odometry(ds.odometry_root, seq, pose_predictor(net, m, K0), po);
     sum += r.ate.mean;
     if (out) out->push_back(std::move(r));
   }
@@ -215,6 +232,7 @@ static EvalOutcome evaluate(Device& dev, graph::ParamStore& params, const model:
   e.flat = eval::evaluate_depth_split(ds.root, ds.test_split,
                                       [&](const cv::Mat&) { return cv::Mat(m.height, m.width, CV_32F, cv::Scalar(10.0f)); }, so);
   evaluate_pose_only(dev, params, m, ds, a.progress, &e.pose);
+  if (m.ba != model::BAMode::Off) e.pose_network_ate = evaluate_pose_only(dev, params, m, ds, false, nullptr, true);
   return e;
 }
 
@@ -248,7 +266,7 @@ static int run(const Args& a) {
 
   const data::GeneratedDataset ds = dataset(a, m);
   fs::create_directories(a.run);
-  double init_ate = -1;
+  double init_ate = -1, init_model_ate = -1;
   train::TrainSummary sum;
   std::unique_ptr<train::Trainer> trainer;
   if (a.command == "all" || a.command == "train") {
@@ -272,8 +290,12 @@ static int run(const Args& a) {
     tc.check_every_op = a.check_ops;
     tc.progress = a.progress;
     trainer = std::make_unique<train::Trainer>(dev, tc);
-    if (a.command == "all" && !a.resume)
-      init_ate = evaluate_pose_only(dev, trainer->params(), m, ds, false, nullptr);
+    if (a.command == "all" && !a.resume) {
+      // The baseline of the issue: the pose network at initialisation; with BA also the model
+      // at initialisation (the layer aligns features of the untrained encoder).
+      init_ate = evaluate_pose_only(dev, trainer->params(), m, ds, false, nullptr, true);
+      if (m.ba != model::BAMode::Off) init_model_ate = evaluate_pose_only(dev, trainer->params(), m, ds, false, nullptr);
+    }
     sum = trainer->run();
     std::printf("trained %lld steps (%lld in this run, %.1f s, %.0f ms/step); %s\n", static_cast<long long>(sum.steps),
                 static_cast<long long>(sum.steps_this_run), sum.seconds, sum.mean_step_ms, sum.memory_summary.c_str());
@@ -291,6 +313,8 @@ static int run(const Args& a) {
   nlohmann::json ej = eval::eval_json(&e.depth, e.pose);
   ej["flat_baseline"] = eval::to_json(e.flat);
   if (init_ate >= 0) ej["pose_init_ate"] = init_ate;
+  if (init_model_ate >= 0) ej["pose_init_ate_with_ba"] = init_model_ate;
+  if (e.pose_network_ate >= 0) ej["pose_network_ate"] = e.pose_network_ate;
   ej["config"] = m.to_metadata();
   if (sum.steps > 0) {
     ej["train"] = {{"steps", sum.steps}, {"mean_step_ms", sum.mean_step_ms},
@@ -300,8 +324,12 @@ static int run(const Args& a) {
   std::printf("depth abs_rel %.4f (flat depth map: %.4f), a1 %.3f\n", e.depth.mean.abs_rel, e.flat.mean.abs_rel,
               e.depth.mean.a1);
   for (auto& p : e.pose)
-    std::printf("pose ATE on sequence %s: %.4f +- %.4f%s\n", p.sequence.c_str(), p.ate.mean, p.ate.std,
-                init_ate >= 0 ? (" (at initialisation: " + std::to_string(init_ate) + ")").c_str() : "");
+    std::printf("pose ATE on sequence %s: %.4f +- %.4f%s%s\n", p.sequence.c_str(), p.ate.mean, p.ate.std,
+                m.ba != model::BAMode::Off ? " (BA-refined)" : "",
+                init_ate >= 0 ? (" (pose network at initialisation: " + std::to_string(init_ate) + ")").c_str() : "");
+  if (e.pose_network_ate >= 0 || init_model_ate >= 0)
+    std::printf("pose ATE, pose network alone: %.4f; model with BA at initialisation: %.4f\n", e.pose_network_ate,
+                init_model_ate);
 
   eval::ReportInputs ri;
   ri.title = "vkdba " + m.preset + " preset, BA " + model::ba_mode_name(m.ba);

@@ -198,7 +198,7 @@ int main(int argc, char** argv) {
     bool baselines = false, gtcheck = false;
     std::string posecheck;
     double tscale = 0.01;
-    bool nonorm = false;
+    std::string depth_norm = "depth";
     double lr = 2e-4, pose_lr_scale = 1;
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
@@ -215,7 +215,7 @@ int main(int argc, char** argv) {
       else if (f == "--gt-check") gtcheck = true;
       else if (f == "--pose-check") posecheck = val();
       else if (f == "--translation-scale") tscale = std::stod(val());
-      else if (f == "--depth-norm") nonorm = val() == "none";
+      else if (f == "--depth-norm") depth_norm = val();
       else fail("unknown option '", f, "' (--data DIR, --steps N, --lr X, --pose-lr-scale X, --ba off|on|prior, --baselines)");
     }
     Device dev;
@@ -223,7 +223,7 @@ int main(int argc, char** argv) {
     tc.model = model::preset_config("cpu");
     tc.model.ba = model::parse_ba_mode(ba);
     tc.model.translation_scale = static_cast<float>(tscale);
-    tc.model.normalise_depth = !nonorm;
+    tc.model.depth_norm = model::parse_depth_norm(depth_norm);
     const auto ds = data::generate_default_dataset(data, 0, tc.model.height, tc.model.width);
     tc.data.root = ds.root;
     tc.data.split_file = ds.train_split;

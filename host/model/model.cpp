@@ -26,6 +26,17 @@ BAMode parse_ba_mode(const std::string& s) {
   fail("--ba takes off, on or prior, not '", s, "'");
 }
 
+const char* depth_norm_name(DepthNorm n) {
+  return n == DepthNorm::DepthMean ? "depth" : n == DepthNorm::DispMean ? "disp" : "none";
+}
+
+DepthNorm parse_depth_norm(const std::string& s) {
+  if (s == "depth") return DepthNorm::DepthMean;
+  if (s == "disp") return DepthNorm::DispMean;
+  if (s == "none") return DepthNorm::None;
+  fail("--depth-norm takes depth, disp or none, not '", s, "'");
+}
+
 ModelConfig preset_config(const std::string& name) {
   ModelConfig c;
   c.preset = name;
@@ -90,7 +101,7 @@ std::map<std::string, std::string> ModelConfig::to_metadata() const {
   m["model.depth_range"] = num(min_depth) + "," + num(max_depth);
   m["model.scales"] = std::to_string(scales);
   m["model.translation_scale"] = num(translation_scale);
-  m["model.normalise_depth"] = normalise_depth ? "mean" : "none";
+  m["model.depth_norm"] = depth_norm_name(depth_norm);
   m["model.smoothness_weight"] = num(smoothness_weight);
   m["model.photometric"] = std::string(photometric.reduce == ops::SourceReduce::Min ? "min" : "sum") +
                            (photometric.automask ? ";automask" : "") + ";alpha=" + num(photometric.alpha);
@@ -335,6 +346,34 @@ Value total_loss(Graph& g, const std::vector<Value>& terms) {
   return l;
 }
 
+// The depth CNN's disparity at the input size -> the depth BA and the warp see.
+static Value normalised_depth(Graph& g, const std::string& n, Value disp, const ModelConfig& cfg) {
+  Value depth = disp_to_depth(g, n + ".from_disp", disp, cfg.min_depth, cfg.max_depth);
+  if (cfg.depth_norm == DepthNorm::DepthMean) return mean_norm(g, n + ".norm", depth);
+  if (cfg.depth_norm == DepthNorm::DispMean)
+    return reciprocal(g, n + ".depth", mean_norm(g, n + ".norm", reciprocal(g, n + ".disp", depth)));
+  return depth;
+}
+
+// features = fpn(encoder(I)) for every frame (enc: the shared encoder's maps of F frames per
+// snippet, the target first); the BA layer takes the target's and the sources' maps per level,
+// finest first.
+static BAOut ba_stage(Graph& g, Layers& L, const ModelConfig& cfg, const std::vector<Value>& enc, int F, int S, Value D0,
+                      Value T0, Value K) {
+  std::vector<Value> pyr = feature_pyramid(L, "fpn", {enc[0], enc[1], enc[2], enc[3]}, cfg.feature_channels);
+  const int nl = cfg.ba_options.levels;
+  if (nl < 1 || nl > 3) fail("the BA layer takes 1 to 3 pyramid levels, not ", nl);
+  std::vector<Value> ft, fs;
+  for (int l = 0; l < nl; ++l) {
+    ft.push_back(L.frames("fpn.target_" + std::to_string(l + 1), pyr[l], F, 0, 1));
+    // [B, S*C, h, w]: the [B, S, C, h, w] layout the BA layer reads.
+    fs.push_back(L.frames("fpn.sources_" + std::to_string(l + 1), pyr[l], F, 1, S));
+  }
+  BAOptions bo = cfg.ba_options;
+  bo.depth_prior = cfg.ba == BAMode::Prior ? cfg.prior_weight : 0.0;
+  return ba_layer(g, L, "ba", ft, fs, D0, T0, K, bo, cfg.seed);
+}
+
 // ---- the training graph ----
 
 struct TrainHandles {
@@ -372,26 +411,11 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   for (int s = 0; s < cfg.scales; ++s) {
     const std::string n = "depth_" + std::to_string(s);
     Value d = s == 0 ? disps[0] : L.resize(n + ".up", disps[s], ops::Resample::Bilinear, H, W);
-    depth[s] = disp_to_depth(g, n + ".from_disp", d, cfg.min_depth, cfg.max_depth);
-    if (cfg.normalise_depth) depth[s] = mean_norm(g, n + ".norm", depth[s]);
+    depth[s] = normalised_depth(g, n, d, cfg);
   }
   Value T = T0, D_hat = depth[0];
   if (ba) {
-    // features = fpn(encoder(I)) for every frame; the BA layer takes the target's and the
-    // sources' maps per level, finest first.
-    const int C = cfg.feature_channels;
-    std::vector<Value> pyr = feature_pyramid(L, "fpn", {enc[0], enc[1], enc[2], enc[3]}, C);
-    const int nl = cfg.ba_options.levels;
-    if (nl < 1 || nl > 3) fail("the BA layer takes 1 to 3 pyramid levels, not ", nl);
-    std::vector<Value> ft, fs;
-    for (int l = 0; l < nl; ++l) {
-      ft.push_back(L.frames("fpn.target_" + std::to_string(l + 1), pyr[l], F, 0, 1));
-      // [B, S*C, h, w]: the [B, S, C, h, w] layout the BA layer reads.
-      fs.push_back(L.frames("fpn.sources_" + std::to_string(l + 1), pyr[l], F, 1, S));
-    }
-    BAOptions bo = cfg.ba_options;
-    bo.depth_prior = cfg.ba == BAMode::Prior ? cfg.prior_weight : 0.0;
-    BAOut r = ba_layer(g, L, "ba", ft, fs, depth[0], T0, h.K, bo, cfg.seed);
+    BAOut r = ba_stage(g, L, cfg, enc, F, S, depth[0], T0, h.K);
     D_hat = r.D;
     T = r.T;
   }
@@ -512,6 +536,18 @@ PoseInference::PoseInference(Device& dev, graph::ParamStore& params, const Model
   in_ = graph_->input("pairs", {batch, 6, cfg.height, cfg.width});
   auto penc = resnet18_encoder(L, "pose_encoder", in_, cfg.pose_encoder);
   pose_ = pose_vec(*graph_, "pose_vec", pose_decoder(L, "pose", penc[4], cfg.pose_channels, cfg.translation_scale / 0.01f), batch, 1);
+  if (cfg.ba != BAMode::Off) {
+    // The model's pose is the BA layer's: the first frame of each pair is its target (pairs
+    // are in time order, so its pose needs no inversion), the second its one source.
+    const int H = cfg.height, W = cfg.width;
+    frames_ = graph_->input("frames", {batch * 2, 3, H, W});
+    K_ = graph_->input("K", {batch, 3, 3});
+    auto enc = resnet18_encoder(L, "encoder", frames_, cfg.encoder);
+    std::vector<Value> tfeat(5);
+    for (int i = 0; i < 5; ++i) tfeat[i] = L.frames("encoder.target_" + std::to_string(i), enc[i], 2, 0, 1);
+    auto disps = depth_decoder(L, "depth", tfeat, H, W, cfg.decoder);
+    pose_ = ba_stage(*graph_, L, cfg, enc, 2, 1, normalised_depth(*graph_, "depth_0", disps[0], cfg), pose_, K_).T;
+  }
   graph_->keep(pose_);
   graph::ExecutorOptions eo;
   eo.backward = false;
@@ -519,9 +555,11 @@ PoseInference::PoseInference(Device& dev, graph::ParamStore& params, const Model
 }
 
 std::vector<std::array<float, 16>> PoseInference::run(
-    const std::vector<std::pair<std::vector<float>, std::vector<float>>>& pairs) {
+    const std::vector<std::pair<std::vector<float>, std::vector<float>>>& pairs, const std::vector<float>& K) {
   if (pairs.empty() || static_cast<int>(pairs.size()) > batch_)
     fail("pose inference takes 1 to ", batch_, " pairs, got ", pairs.size());
+  if (frames_.valid() && K.size() != 9 * pairs.size())
+    fail("pose inference with the BA layer needs one 3x3 K per pair: got ", K.size(), " values for ", pairs.size(), " pairs");
   const size_t plane = static_cast<size_t>(3) * cfg_.height * cfg_.width;
   std::vector<float> x(2 * plane * batch_, 0.0f);
   for (size_t i = 0; i < pairs.size(); ++i) {
@@ -533,6 +571,15 @@ std::vector<std::array<float, 16>> PoseInference::run(
     }
   }
   exec_->tensor(in_).upload(x);
+  if (frames_.valid()) {
+    // The same normalised images, one frame per slot (the pair's [target; source] channels).
+    exec_->tensor(frames_).upload(x);
+    std::vector<float> k(9 * batch_);
+    for (int i = 0; i < batch_; ++i)
+      std::copy(K.begin() + 9 * std::min<size_t>(i, pairs.size() - 1), K.begin() + 9 * std::min<size_t>(i, pairs.size() - 1) + 9,
+                k.begin() + 9 * i);
+    exec_->tensor(K_).upload(k);
+  }
   Recorder rec(dev_);
   exec_->record(rec);
   rec.run();

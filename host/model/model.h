@@ -19,6 +19,14 @@
 namespace vkdba::model {
 
 enum class BAMode { Off, On, Prior };
+
+// How the depth CNN's depth is normalised before BA and view synthesis (translations then live
+// in those units): DepthMean divides depth by its per-image mean (the spec's reading);
+// DispMean divides the disparity (1 / depth) by its per-image mean (DDVO's code); None uses the
+// depth as it is (Monodepth2).
+enum class DepthNorm { DepthMean, DispMean, None };
+const char* depth_norm_name(DepthNorm n);
+DepthNorm parse_depth_norm(const std::string& s);  // "depth" | "disp" | "none"
 const char* ba_mode_name(BAMode m);
 BAMode parse_ba_mode(const std::string& s);  // "off" | "on" | "prior"
 
@@ -45,7 +53,7 @@ struct ModelConfig {
   double prior_weight = 0.1;  // mu of the depth prior in BAMode::Prior
   float min_depth = 0.1f, max_depth = 100.0f;
   float translation_scale = 0.01f;  // t = translation_scale * v
-  bool normalise_depth = true;       // divide depth by its per-image mean before BA and warping
+  DepthNorm depth_norm = DepthNorm::DepthMean;  // what BA and the warp see (see DepthNorm)
   int scales = 4;
   float smoothness_weight = 1e-3f;
   ops::PhotometricLossOptions photometric = default_photometric();
@@ -118,9 +126,12 @@ class DepthInference {
 class PoseInference {
  public:
   PoseInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch);
-  // pairs of RGB [3,H,W] in [0,1] (target, source) -> 4x4 row-major T mapping target-camera
-  // points to the source camera.
-  std::vector<std::array<float, 16>> run(const std::vector<std::pair<std::vector<float>, std::vector<float>>>& pairs);
+  // pairs of RGB [3,H,W] in [0,1] (earlier frame, later frame) -> 4x4 row-major T mapping
+  // points of the earlier camera to the later one. With BA in the config the pose is the BA
+  // layer's refinement of the pose network's (the model's pose), which needs each pair's K
+  // (row-major 3x3 at the config's size); without, K is not read.
+  std::vector<std::array<float, 16>> run(const std::vector<std::pair<std::vector<float>, std::vector<float>>>& pairs,
+                                         const std::vector<float>& K = {});
 
  private:
   Device& dev_;
@@ -128,7 +139,7 @@ class PoseInference {
   int batch_;
   std::unique_ptr<graph::Graph> graph_;
   std::unique_ptr<graph::Executor> exec_;
-  graph::Value in_, pose_;
+  graph::Value in_, pose_, frames_, K_;
 };
 
 }  // namespace vkdba::model
