@@ -159,7 +159,7 @@ static std::vector<float> pattern(int B, int H, int W, double shift, uint64_t se
 
 // One training step of the whole model at tiny sizes: its parameter gradients against central
 // differences of the loss along each parameter's gradient direction.
-static void check_step(Device& dev, BAMode mode, double tol) {
+static void check_step(Device& dev, BAMode mode, double tol, double eps) {
 
   ModelConfig cfg = preset_config("tiny");
   cfg.ba = mode;
@@ -224,19 +224,22 @@ static void check_step(Device& dev, BAMode mode, double tol) {
                            "encoder.bn1.weight", "pose.pose_2.bias", "pose.squeeze.weight", "pose_encoder.conv1.weight",
                            "fpn.merge_1.weight", "ba.level1.mlp", "ba.level3.mlp"}) {
     if (cfg.ba == BAMode::Off && (std::string(name).rfind("ba.", 0) == 0 || std::string(name).rfind("fpn", 0) == 0)) continue;
-    expect_directional(ps, name, loss_at, base, 1e-3, tol, &compared);
+    expect_directional(ps, name, loss_at, base, eps, tol, &compared);
   }
   ps.values().upload(base);
   EXPECT_GE(compared, 5) << "too many parameters without gradient";
 }
 
-TEST_F(ModelTest, TrainingStepGradientsMatchFiniteDifferencesNoBA) { check_step(dev, BAMode::Off, 0.2); }
+TEST_F(ModelTest, TrainingStepGradientsMatchFiniteDifferencesNoBA) { check_step(dev, BAMode::Off, 0.2, 1e-3); }
 
 // With BA the loss is only piecewise smooth at these sizes: the layer's validity mask (a
 // point leaving a 5x6 feature map) changes its normal equations by a jump. The layer itself
 // is checked exactly against its double reference by its own tests; here the whole step's
 // gradients must agree with the differences to within a loose bound.
-TEST_F(ModelTest, TrainingStepGradientsMatchFiniteDifferencesWithBA) { check_step(dev, BAMode::On, 0.6); }
+// The step is 3e-3: at 1e-3 and 3e-4 the differences of depth.upconv_1_1.conv.bias (|grad|
+// 2.5e-4, the smallest compared) swing from 0.2x to 1.8x of it as mask jumps fall inside or
+// outside the step; at 3e-3 and 1e-2 they agree.
+TEST_F(ModelTest, TrainingStepGradientsMatchFiniteDifferencesWithBA) { check_step(dev, BAMode::On, 0.6, 3e-3); }
 
 
 // The loss-side chain alone, piece by piece: disparity -> depth -> mean normalisation -> warp ->
