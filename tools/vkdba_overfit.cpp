@@ -5,6 +5,9 @@
 // well below the identity loss within a few dozen steps.
 //   vkdba_overfit [--data DIR] [--steps N] [--lr X] [--pose-lr-scale X] [--ba off|on|prior]
 //   vkdba_overfit --baselines   (scores the ground truth, a flat map and a ground plane)
+//   vkdba_overfit --gt-check    (the first batch warped with the generator's exact depth and pose)
+//   vkdba_overfit --pose-check CKPT [--ba off] [--translation-scale X] [--depth-norm N]
+//                               (a checkpoint's pose network against the exact translations)
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -149,7 +152,9 @@ static void pose_check(Device& dev, const std::string& ckpt, const model::ModelC
   model::register_parameters(params, m);
   params.allocate(dev);
   train::load_weights(ckpt, params, m.to_metadata());
-  model::PoseInference net(dev, params, m, 4);
+  model::ModelConfig alone = m;  // the pose network's own output, also for BA checkpoints
+  alone.ba = model::BAMode::Off;
+  model::PoseInference net(dev, params, alone, 4);
   std::vector<Eigen::Matrix4d> P;
   {
     std::ifstream pf(poses_file);
@@ -216,7 +221,8 @@ int main(int argc, char** argv) {
       else if (f == "--pose-check") posecheck = val();
       else if (f == "--translation-scale") tscale = std::stod(val());
       else if (f == "--depth-norm") depth_norm = val();
-      else fail("unknown option '", f, "' (--data DIR, --steps N, --lr X, --pose-lr-scale X, --ba off|on|prior, --baselines)");
+      else fail("unknown option '", f, "' (--data DIR, --steps N, --lr X, --pose-lr-scale X, --ba off|on|prior, --baselines, "
+                "--gt-check, --pose-check CKPT, --translation-scale X, --depth-norm depth|disp|none)");
     }
     Device dev;
     train::TrainConfig tc;
