@@ -6,17 +6,16 @@ namespace {
 
 constexpr uint32_t kWarpGroup = 256;
 
-struct Geometry {
-  int64_t B, C, H, W, S;
-};
-
 void expect_shape(const char* op, const Tensor& t, const Shape& want, const char* role) {
   if (t.shape != want) fail(op, ": ", role, " tensor ", t.describe(), " should be ", shape_text(want));
 }
 
-Geometry check(const char* op, const Tensor& src, const Tensor& depth, const Tensor& pose, int s, const Tensor& K) {
+}  // namespace
+
+WarpGeometry warp_geometry(const char* op, const Tensor& src, const Tensor& depth, const Tensor& pose, int s,
+                           const Tensor& K) {
   if (src.rank() != 4) fail(op, ": source image ", src.describe(), " must be [B,C,H,W]");
-  Geometry g{src.dim(0), src.dim(1), src.dim(2), src.dim(3), 1};
+  WarpGeometry g{src.dim(0), src.dim(1), src.dim(2), src.dim(3), 1};
   if (g.H < 2 || g.W < 2) fail(op, ": image ", src.describe(), " must be at least 2x2 for bilinear sampling");
   expect_shape(op, depth, {g.B, 1, g.H, g.W}, "depth");
   if (pose.rank() == 4 && pose.dim(0) == g.B && pose.dim(2) == 4 && pose.dim(3) == 4) g.S = pose.dim(1);
@@ -25,6 +24,8 @@ Geometry check(const char* op, const Tensor& src, const Tensor& depth, const Ten
   expect_shape(op, K, {g.B, 3, 3}, "intrinsics");
   return g;
 }
+
+namespace {
 
 struct WarpPush {
   uint32_t B, C, H, W, S, s;
@@ -40,7 +41,7 @@ Tensor temp(Recorder& rec, Arena* arena, const Shape& shape, const std::string& 
 void warp_forward(Recorder& rec, const Tensor& src, const Tensor& depth, const Tensor& pose, int s, const Tensor& K,
                   const Tensor& warped, const Tensor& mask, const WarpParams& params) {
   const char* op = "warp_forward";
-  Geometry g = check(op, src, depth, pose, s, K);
+  WarpGeometry g = warp_geometry(op, src, depth, pose, s, K);
   expect_shape(op, warped, src.shape, "warped");
   expect_shape(op, mask, depth.shape, "mask");
   WarpPush p{uint32_t(g.B), uint32_t(g.C), uint32_t(g.H), uint32_t(g.W), uint32_t(g.S), uint32_t(s), params.z_min};
@@ -55,7 +56,7 @@ void warp_backward(Recorder& rec, const Tensor& src, const Tensor& depth, const 
                    const Tensor& gwarped, const Tensor& gsrc, const Tensor& gdepth, const Tensor& gpose,
                    const WarpParams& params, Arena* arena) {
   const char* op = "warp_backward";
-  Geometry g = check(op, src, depth, pose, s, K);
+  WarpGeometry g = warp_geometry(op, src, depth, pose, s, K);
   expect_shape(op, gwarped, src.shape, "gwarped");
   if (gsrc.defined()) expect_shape(op, gsrc, src.shape, "gsrc");
   if (gdepth.defined()) expect_shape(op, gdepth, depth.shape, "gdepth");

@@ -30,6 +30,14 @@ void warp_backward(Recorder& rec, const Tensor& src, const Tensor& depth, const 
                    const Tensor& gwarped, const Tensor& gsrc, const Tensor& gdepth, const Tensor& gpose,
                    const WarpParams& params = {}, Arena* arena = nullptr);
 
+// The sizes both warping ops read, after checking src [B,C,H,W] (at least 2x2), depth
+// [B,1,H,W], pose [B,S,4,4] or [B,4,4] with 0 <= s < S, and K [B,3,3]; errors name `op`.
+struct WarpGeometry {
+  int64_t B, C, H, W, S;
+};
+WarpGeometry warp_geometry(const char* op, const Tensor& src, const Tensor& depth, const Tensor& pose, int s,
+                           const Tensor& K);
+
 // Bilinear resize x [N,C,h,w] -> y [N,C,H,W], align_corners=False (torch's F.interpolate rule).
 void upsample_bilinear_forward(Recorder& rec, const Tensor& x, const Tensor& y);
 // gx [N,C,h,w] += the adjoint applied to gy [N,C,H,W].

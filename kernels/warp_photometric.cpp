@@ -6,26 +6,17 @@ namespace {
 
 constexpr uint32_t kFwdGroup = 64, kBwdGroup = 256;
 
-struct Geometry {
-  int64_t B, C, H, W, S;
-};
-
 void expect_shape(const char* op, const Tensor& t, const Shape& want, const char* role) {
   if (t.shape != want) fail(op, ": ", role, " tensor ", t.describe(), " should be ", shape_text(want));
 }
 
-Geometry check(const char* op, const Tensor& src, const Tensor& depth, const Tensor& pose, int s, const Tensor& K,
-               const Tensor& target) {
-  if (src.rank() != 4) fail(op, ": source image ", src.describe(), " must be [B,C,H,W]");
-  Geometry g{src.dim(0), src.dim(1), src.dim(2), src.dim(3), 1};
+// The warp's geometry, plus what the photometric map needs: 1-4 channels and a target of the
+// source's shape.
+WarpGeometry check(const char* op, const Tensor& src, const Tensor& depth, const Tensor& pose, int s, const Tensor& K,
+                   const Tensor& target) {
+  const WarpGeometry g = warp_geometry(op, src, depth, pose, s, K);
   if (g.C < 1 || g.C > 4) fail(op, ": source image ", src.describe(), " must have 1 to 4 channels");
-  if (g.H < 2 || g.W < 2) fail(op, ": image ", src.describe(), " must be at least 2x2 (bilinear taps, reflection)");
   expect_shape(op, target, src.shape, "target");
-  expect_shape(op, depth, {g.B, 1, g.H, g.W}, "depth");
-  if (pose.rank() == 4 && pose.dim(0) == g.B && pose.dim(2) == 4 && pose.dim(3) == 4) g.S = pose.dim(1);
-  else if (pose.shape != Shape{g.B, 4, 4}) fail(op, ": pose tensor ", pose.describe(), " should be [", g.B, ",S,4,4] or [", g.B, ",4,4]");
-  if (s < 0 || s >= g.S) fail(op, ": source index ", s, " outside pose tensor ", pose.describe());
-  expect_shape(op, K, {g.B, 3, 3}, "intrinsics");
   return g;
 }
 
@@ -58,7 +49,7 @@ void warp_photometric_forward(Recorder& rec, const Tensor& src, const Tensor& de
                               const Tensor& K, const Tensor& target, const Tensor& map, const Tensor& mask,
                               const Tensor& coef, const WarpPhotometricParams& params) {
   const char* op = "warp_photometric_forward";
-  Geometry g = check(op, src, depth, pose, s, K, target);
+  WarpGeometry g = check(op, src, depth, pose, s, K, target);
   expect_shape(op, map, depth.shape, "map");
   expect_shape(op, mask, depth.shape, "mask");
   if (coef.defined()) expect_shape(op, coef, {3, g.B * g.C * g.H * g.W}, "coefficient");
@@ -80,7 +71,7 @@ void warp_photometric_backward(Recorder& rec, const Tensor& src, const Tensor& d
                                const Tensor& gsrc, const Tensor& gdepth, const Tensor& gpose,
                                const WarpPhotometricParams& params, Arena* arena) {
   const char* op = "warp_photometric_backward";
-  Geometry g = check(op, src, depth, pose, s, K, target);
+  WarpGeometry g = check(op, src, depth, pose, s, K, target);
   expect_shape(op, gmap, depth.shape, "gmap");
   expect_shape(op, coef, {3, g.B * g.C * g.H * g.W}, "coefficient (from the forward)");
   if (gsrc.defined()) expect_shape(op, gsrc, src.shape, "gsrc");

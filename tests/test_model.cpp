@@ -35,19 +35,6 @@ static Value dot_loss(Graph& g, const std::string& name, Value y, Value w) {
   return l;
 }
 
-static Value sum_terms(Graph& g, const std::vector<Value>& terms) {
-  Value l = g.value("loss", {1});
-  NodeSpec n{"loss", "sum", terms, {l},
-             [=](const Ctx& c) {
-               ops::copy(c.rec, c.t(terms[0]), c.t(l));
-               for (size_t i = 1; i < terms.size(); ++i) ops::axpby(c.rec, 1.0f, c.t(terms[i]), 1.0f, c.t(l), c.t(l));
-             },
-             [](const Ctx&) {}, std::vector<Value>{}};
-  g.add(std::move(n));
-  g.set_loss(l);
-  return l;
-}
-
 static std::vector<float> sin_weights(int64_t n, int k) {
   std::vector<float> w(n);
   for (int64_t i = 0; i < n; ++i) w[i] = static_cast<float>(std::sin(0.37 * i + k));
@@ -76,7 +63,7 @@ TEST_F(ModelTest, NetworksMatchPyTorch) {
   weights.push_back(g.input("wp", g.shape(pose)));
   terms.push_back(dot_loss(g, "dotp", pose, weights.back()));
   g.keep(pose);
-  sum_terms(g, terms);
+  total_loss(g, terms);
   Executor ex(dev, g);
   ps.load_from(f, false);
 

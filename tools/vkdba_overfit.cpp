@@ -13,7 +13,6 @@
 #include <map>
 #include <string>
 
-#include <fstream>
 #include <sstream>
 
 #include <Eigen/Dense>
@@ -21,6 +20,7 @@
 
 #include "host/data/gen/dataset.h"
 #include "host/data/image_io.h"
+#include "host/data/odometry.h"
 #include "kernels/photometric_ref.h"
 #include "kernels/warp_ref.h"
 #include "host/eval/drivers.h"
@@ -46,82 +46,64 @@ static double identity_l1(const model::StepInputs& in) {
   return s / n;
 }
 
-// The data's conventions checked with the generator's exact answers: the first batch's sources
-// warped into the target with the exact depth and the exact relative pose must match the
-// target far better than the unwarped sources, and better than with half or double the
-// translation. A frame-order, pose-direction or intrinsics mismatch shows up here at once.
-// The exact pose mapping the target's camera to that of the frame `offset` frames away.
+// The exact pose mapping the target's camera to that of the frame `offset` frames away (the
+// generator's poses_cam0.txt is in the odometry poses format).
 static Eigen::Matrix4d exact_pose(const std::string& root, const std::string& id, int offset) {
   std::istringstream is(id);
   std::string drive;
   long frame = 0;
   is >> drive >> frame;
-  std::ifstream pf(root + "/" + drive + "/exact/poses_cam0.txt");
-  std::vector<Eigen::Matrix4d> P;
-  std::string line;
-  while (std::getline(pf, line)) {
-    std::istringstream ls(line);
-    Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
-    for (int k = 0; k < 12; ++k) ls >> T(k / 4, k % 4);
-    P.push_back(T);
-  }
+  const auto P = data::read_odometry_poses(root + "/" + drive + "/exact/poses_cam0.txt");
   return P.at(frame + offset).inverse() * P.at(frame);
 }
 
+// The data's conventions checked with the generator's exact answers: the first batch's sources
+// warped into the target with the exact depth and the exact relative pose must match the
+// target far better than the unwarped sources, and better than with half or double the
+// translation. A frame-order, pose-direction or intrinsics mismatch shows up here at once.
 static void gt_check(const std::string& root, const data::Batch& b, const model::StepInputs& in, int S) {
   const int B = b.B, H = b.H, W = b.W, mid = b.S / 2;
   ref::ImageDims id{B, 3, H, W};
   std::vector<double> target(in.target.begin(), in.target.end());
   auto loss_of = [&](double tscale, bool flat, bool ident) {
-    std::vector<std::vector<double>> reproj, identity, masks;
-    for (int s = 0; s < S; ++s) {
-      std::vector<double> depth(static_cast<size_t>(B) * H * W), pose(static_cast<size_t>(B) * S * 16);
-      for (int bi = 0; bi < B; ++bi) {
-        std::istringstream is(b.ids[bi]);
-        std::string drive, side;
-        long frame = 0;
-        is >> drive >> frame >> side;
-        char name[32];
-        std::snprintf(name, sizeof name, "%010ld.png", frame);
-        cv::Mat d = data::load_depth_png(root + "/" + drive + "/exact/depth_0" + (side == "r" ? "3" : "2") + "/" + name);
-        cv::resize(d, d, cv::Size(W, H), 0, 0, cv::INTER_NEAREST);
-        double mean = 0;
-        for (int y = 0; y < H; ++y)
-          for (int x = 0; x < W; ++x) {
-            float v = d.at<float>(y, x);
-            if (v <= 0) v = 200;  // sky or beyond the PNG's range
-            depth[(static_cast<size_t>(bi) * H + y) * W + x] = v;
-            mean += v;
-          }
-        mean /= H * W;
-        if (flat)
-          for (int k = 0; k < H * W; ++k) depth[static_cast<size_t>(bi) * H * W + k] = mean;
-        std::ifstream pf(root + "/" + drive + "/exact/poses_cam0.txt");
-        std::vector<Eigen::Matrix4d> P;
-        std::string line;
-        while (std::getline(pf, line)) {
-          std::istringstream ls(line);
-          Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
-          for (int k = 0; k < 12; ++k) ls >> T(k / 4, k % 4);
-          P.push_back(T);
+    std::vector<double> depth(static_cast<size_t>(B) * H * W), pose(static_cast<size_t>(B) * S * 16);
+    for (int bi = 0; bi < B; ++bi) {
+      std::istringstream is(b.ids[bi]);
+      std::string drive, side;
+      long frame = 0;
+      is >> drive >> frame >> side;
+      char name[32];
+      std::snprintf(name, sizeof name, "%010ld.png", frame);
+      cv::Mat d = data::load_depth_png(root + "/" + drive + "/exact/depth_0" + (side == "r" ? "3" : "2") + "/" + name);
+      cv::resize(d, d, cv::Size(W, H), 0, 0, cv::INTER_NEAREST);
+      double mean = 0;
+      for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x) {
+          float v = d.at<float>(y, x);
+          if (v <= 0) v = 200;  // sky or beyond the PNG's range
+          depth[(static_cast<size_t>(bi) * H + y) * W + x] = v;
+          mean += v;
         }
-        // Loader frame order: sources in time order around the target.
-        std::vector<long> src;
-        for (int f = 0; f < b.S; ++f)
-          if (f != mid) src.push_back(frame + f - mid);
-        for (int k = 0; k < S; ++k) {
-          Eigen::Matrix4d T = P.at(src[k]).inverse() * P.at(frame);
-          T.block<3, 1>(0, 3) *= tscale;
-          if (ident) T = Eigen::Matrix4d::Identity();
-          for (int e = 0; e < 16; ++e) pose[(static_cast<size_t>(bi) * S + k) * 16 + e] = T(e / 4, e % 4);
-        }
+      mean /= H * W;
+      if (flat)
+        for (int k = 0; k < H * W; ++k) depth[static_cast<size_t>(bi) * H * W + k] = mean;
+      // Loader frame order: sources in time order around the target.
+      std::vector<int> offsets;
+      for (int f = 0; f < b.S; ++f)
+        if (f != mid) offsets.push_back(f - mid);
+      for (int k = 0; k < S; ++k) {
+        Eigen::Matrix4d T = exact_pose(root, b.ids[bi], offsets[k]);
+        T.block<3, 1>(0, 3) *= tscale;
+        if (ident) T = Eigen::Matrix4d::Identity();
+        for (int e = 0; e < 16; ++e) pose[(static_cast<size_t>(bi) * S + k) * 16 + e] = T(e / 4, e % 4);
       }
+    }
+    const std::vector<double> Kd(in.K.begin(), in.K.end());
+    std::vector<std::vector<double>> reproj;
+    for (int s = 0; s < S; ++s) {
       std::vector<double> srcimg(in.sources[s].begin(), in.sources[s].end()), warped, mask;
-      std::vector<double> Kd(in.K.begin(), in.K.end());
       ref::warp_forward({B, 3, H, W, S, s}, srcimg, depth, pose, Kd, warped, mask);
       reproj.push_back(ref::photometric_map(id, warped, target, 0.85));
-      identity.push_back(ref::photometric_map(id, srcimg, target, 0.85));
-      masks.push_back(mask);
     }
     double sum = 0;
     const size_t n = reproj[0].size();
@@ -155,17 +137,7 @@ static void pose_check(Device& dev, const std::string& ckpt, const model::ModelC
   model::ModelConfig alone = m;  // the pose network's own output, also for BA checkpoints
   alone.ba = model::BAMode::Off;
   model::PoseInference net(dev, params, alone, 4);
-  std::vector<Eigen::Matrix4d> P;
-  {
-    std::ifstream pf(poses_file);
-    std::string line;
-    while (std::getline(pf, line)) {
-      std::istringstream ls(line);
-      Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
-      for (int k = 0; k < 12; ++k) ls >> T(k / 4, k % 4);
-      P.push_back(T);
-    }
-  }
+  const std::vector<Eigen::Matrix4d> P = data::read_odometry_poses(poses_file);
   auto planes = [&](int i) {
     char name[32];
     std::snprintf(name, sizeof name, "%0*d.png", stride_name, i);

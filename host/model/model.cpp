@@ -574,10 +574,9 @@ std::vector<std::array<float, 16>> PoseInference::run(
   if (frames_.valid()) {
     // The same normalised images, one frame per slot (the pair's [target; source] channels).
     exec_->tensor(frames_).upload(x);
-    std::vector<float> k(9 * batch_);
-    for (int i = 0; i < batch_; ++i)
-      std::copy(K.begin() + 9 * std::min<size_t>(i, pairs.size() - 1), K.begin() + 9 * std::min<size_t>(i, pairs.size() - 1) + 9,
-                k.begin() + 9 * i);
+    // Unused batch slots (zero images) repeat the last K, so they stay well-posed.
+    std::vector<float> k(K);
+    while (k.size() < static_cast<size_t>(9 * batch_)) k.insert(k.end(), K.end() - 9, K.end());
     exec_->tensor(K_).upload(k);
   }
   Recorder rec(dev_);
