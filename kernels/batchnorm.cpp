@@ -6,6 +6,15 @@ namespace {
 void check(const char* what, const Tensor& t, const Shape& s) {
   if (t.shape != s) fail("batchnorm: ", what, " tensor ", t.describe(), " should be ", shape_text(s));
 }
+// Workgroup size: lavapipe switches coroutines per subgroup at every barrier, so there a
+// workgroup is at most 32 lanes and no wider than the channel's N*H*W rounded up to a subgroup;
+// GPUs take 256.
+uint32_t workgroup(const Device& dev, int64_t per_channel) {
+  if (!dev.info().is_cpu) return 256;
+  uint32_t wg = 8;
+  while (wg < 32 && wg < per_channel) wg *= 2;
+  return wg;
+}
 Shape channels(const Tensor& x) {
   if (x.rank() != 4) fail("batchnorm: input must be [N,C,H,W], got ", x.describe());
   return {x.dim(1)};
@@ -26,7 +35,7 @@ void batchnorm_forward(Recorder& rec, const Tensor& x, const Tensor& gamma, cons
                                                    p.momentum};
   rec.dispatch("batchnorm_fwd",
                {texel(x), texel(gamma), texel(beta), out(y), inout(running_mean), inout(running_var), out(save)}, pc,
-               {uint32_t(c[0]), 1, 1}, {p.training ? 1u : 0u},
+               {uint32_t(c[0]), 1, 1}, {p.training ? 1u : 0u, workgroup(rec.device(), x.numel() / c[0])},
                {(p.training ? 5.0 : 2.0) * x.numel(), (p.training ? 16.0 : 8.0) * x.numel(), shape_text(x.shape)});
 }
 
@@ -44,7 +53,7 @@ void batchnorm_backward(Recorder& rec, const Tensor& x, const Tensor& gamma, con
   rec.dispatch("batchnorm_bwd",
                {texel(x), texel(dy), texel(gamma), texel(save), inout(dx.defined() ? dx : dgamma), inout(dgamma),
                 inout(dbeta)},
-               pc, {uint32_t(c[0]), 1, 1}, {training ? 1u : 0u},
+               pc, {uint32_t(c[0]), 1, 1}, {training ? 1u : 0u, workgroup(rec.device(), x.numel() / c[0])},
                {10.0 * x.numel(), 20.0 * x.numel(), shape_text(x.shape)});
 }
 

@@ -7,7 +7,7 @@
 #extension GL_KHR_shader_subgroup_arithmetic : enable
 #extension GL_KHR_shader_subgroup_basic : enable
 #include "common.glsl"
-layout(local_size_x = 256) in;
+layout(local_size_x_id = 1) in;  // per device, as in batchnorm_fwd
 layout(constant_id = 0) const uint TRAIN = 1;
 layout(binding = 0) uniform samplerBuffer X;
 layout(binding = 1) uniform samplerBuffer DY;
@@ -29,17 +29,26 @@ float block_sum(float v) {
   return r;
 }
 
+struct Cursor { int n, i; };  // as in batchnorm_fwd
+Cursor first(int lid) { return Cursor(lid / p.HW, lid % p.HW); }
+int index_of(Cursor k, int c) { return (k.n * p.C + c) * p.HW + k.i; }
+void advance(inout Cursor k, int wg) {
+  k.n += wg / p.HW;
+  k.i += wg % p.HW;
+  if (k.i >= p.HW) { k.i -= p.HW; ++k.n; }
+}
+
 void main() {
   const int c = int(gl_WorkGroupID.x), lid = int(gl_LocalInvocationID.x), wg = int(gl_WorkGroupSize.x);
+  const int M = p.N * p.HW;
   const float mean = texelFetch(Save, c).x, invstd = texelFetch(Save, p.C + c).x;
   float s = 0.0, sx = 0.0;
-  for (int n = 0; n < p.N; ++n)
-    for (int i = lid; i < p.HW; i += wg) {
-      int idx = (n * p.C + c) * p.HW + i;
-      float d = texelFetch(DY, idx).x;
-      s += d;
-      sx += d * (texelFetch(X, idx).x - mean) * invstd;
-    }
+  for (Cursor e = first(lid); e.n < p.N; advance(e, wg)) {
+    const int idx = index_of(e, c);
+    float d = texelFetch(DY, idx).x;
+    s += d;
+    sx += d * (texelFetch(X, idx).x - mean) * invstd;
+  }
   s = block_sum(s);
   sx = block_sum(sx);
   if (lid == 0) {
@@ -47,13 +56,11 @@ void main() {
     dbeta[c] += s;
   }
   if (p.want_dx == 0) return;
-  const float count = float(p.N) * float(p.HW);
   const float k = texelFetch(Gamma, c).x * invstd;
-  const float ms = TRAIN != 0 ? s / count : 0.0, msx = TRAIN != 0 ? sx / count : 0.0;
-  for (int n = 0; n < p.N; ++n)
-    for (int i = lid; i < p.HW; i += wg) {
-      int idx = (n * p.C + c) * p.HW + i;
-      float xhat = (texelFetch(X, idx).x - mean) * invstd;
-      dx[idx] += k * (texelFetch(DY, idx).x - ms - xhat * msx);
-    }
+  const float ms = TRAIN != 0 ? s / float(M) : 0.0, msx = TRAIN != 0 ? sx / float(M) : 0.0;
+  for (Cursor e = first(lid); e.n < p.N; advance(e, wg)) {
+    const int idx = index_of(e, c);
+    float xhat = (texelFetch(X, idx).x - mean) * invstd;
+    dx[idx] += k * (texelFetch(DY, idx).x - ms - xhat * msx);
+  }
 }

@@ -7,7 +7,9 @@
 #extension GL_KHR_shader_subgroup_arithmetic : enable
 #extension GL_KHR_shader_subgroup_basic : enable
 #include "common.glsl"
-layout(local_size_x = 256) in;
+// The workgroup size is chosen per device (kernels/batchnorm.cpp): lavapipe runs a workgroup's
+// subgroups as coroutines switched at every barrier, so small workgroups pay there.
+layout(local_size_x_id = 1) in;
 layout(constant_id = 0) const uint TRAIN = 1;
 layout(binding = 0) uniform samplerBuffer X;
 layout(binding = 1) uniform samplerBuffer Gamma;
@@ -17,7 +19,7 @@ layout(std430, binding = 4) buffer RM { float running_mean[]; };
 layout(std430, binding = 5) buffer RV { float running_var[]; };
 layout(std430, binding = 6) writeonly buffer Save { float save[]; };  // [2, C]: mean, invstd
 layout(push_constant) uniform P { int N, C, HW; float eps, momentum; } p;
-shared float partial[256];
+shared float partial[256];  // one per subgroup (1024 invocations of subgroups of 4 or more)
 
 // Sum over the workgroup, returned to every invocation.
 float block_sum(float v) {
@@ -30,21 +32,32 @@ float block_sum(float v) {
   return r;
 }
 
+// A cursor over channel c's N*HW values, lane lid taking every wg-th: one loop over the
+// flattened (n, pixel) range keeps every lane busy when the maps are small (2x6 maps, 256
+// channels), and stepping (n, i) by the uniform (wg / HW, wg % HW) needs no per-element division.
+struct Cursor { int n, i; };
+Cursor first(int lid) { return Cursor(lid / p.HW, lid % p.HW); }
+int index_of(Cursor k, int c) { return (k.n * p.C + c) * p.HW + k.i; }
+void advance(inout Cursor k, int wg) {
+  k.n += wg / p.HW;
+  k.i += wg % p.HW;
+  if (k.i >= p.HW) { k.i -= p.HW; ++k.n; }
+}
+
 void main() {
   const int c = int(gl_WorkGroupID.x), lid = int(gl_LocalInvocationID.x), wg = int(gl_WorkGroupSize.x);
-  const float count = float(p.N) * float(p.HW);
+  const int M = p.N * p.HW;
+  const float count = float(M);
   float mean, invstd;
   if (TRAIN != 0) {
     float s = 0.0;
-    for (int n = 0; n < p.N; ++n)
-      for (int i = lid; i < p.HW; i += wg) s += texelFetch(X, (n * p.C + c) * p.HW + i).x;
+    for (Cursor e = first(lid); e.n < p.N; advance(e, wg)) s += texelFetch(X, index_of(e, c)).x;
     mean = block_sum(s) / count;
     float q = 0.0;
-    for (int n = 0; n < p.N; ++n)
-      for (int i = lid; i < p.HW; i += wg) {
-        float d = texelFetch(X, (n * p.C + c) * p.HW + i).x - mean;
-        q += d * d;
-      }
+    for (Cursor e = first(lid); e.n < p.N; advance(e, wg)) {
+      float d = texelFetch(X, index_of(e, c)).x - mean;
+      q += d * d;
+    }
     float var = block_sum(q) / count;
     invstd = inversesqrt(var + p.eps);
     if (lid == 0) {
@@ -61,9 +74,8 @@ void main() {
     save[p.C + c] = invstd;
   }
   const float a = texelFetch(Gamma, c).x * invstd, b = texelFetch(Beta, c).x - mean * a;
-  for (int n = 0; n < p.N; ++n)
-    for (int i = lid; i < p.HW; i += wg) {
-      int idx = (n * p.C + c) * p.HW + i;
-      y[idx] = texelFetch(X, idx).x * a + b;
-    }
+  for (Cursor e = first(lid); e.n < p.N; advance(e, wg)) {
+    const int idx = index_of(e, c);
+    y[idx] = texelFetch(X, idx).x * a + b;
+  }
 }

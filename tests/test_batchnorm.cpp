@@ -53,6 +53,7 @@ TEST_F(BatchNorm, TrainingMatchesReference) {
   run_case(dev, 3, 7, 13, 11, true);
   run_case(dev, 2, 5, 31, 29, true);  // more pixels per channel than invocations
   run_case(dev, 1, 3, 1, 1, true);    // one value per channel: the running variance stays finite
+  run_case(dev, 9, 33, 2, 3, true);   // small maps: the flattened (n, pixel) loop crosses images
 }
 
 TEST_F(BatchNorm, EvaluationMatchesReference) { run_case(dev, 3, 7, 13, 11, false); }
