@@ -7,10 +7,12 @@
 //   param -= lr * (m / bc1) / (sqrt(v / bc2) + eps)     (decoupled decay first: param *= 1 - lr*wd)
 #include "common.glsl"
 layout(local_size_x = 256) in;
-layout(std430, binding = 0) buffer Param { float param[]; };
+// Storage texel buffers, not storage buffers: lavapipe scalarises storage-buffer loads, and the
+// step is bound by the three read-modify-write streams.
+layout(binding = 0, r32f) uniform imageBuffer Param;
 layout(binding = 1) uniform samplerBuffer Grad;
-layout(std430, binding = 2) buffer M { float m[]; };
-layout(std430, binding = 3) buffer V { float v[]; };
+layout(binding = 2, r32f) uniform imageBuffer M;
+layout(binding = 3, r32f) uniform imageBuffer V;
 layout(binding = 4) uniform samplerBuffer Scale;  // Scale[0] multiplies every gradient
 layout(push_constant) uniform P {
   uint n;
@@ -21,14 +23,15 @@ layout(push_constant) uniform P {
 void main() {
   uint i = linear_id();
   if (i >= p.n) return;
-  float w = param[i];
-  float g = texelFetch(Grad, int(i)).x;
+  const int k = int(i);
+  float w = imageLoad(Param, k).x;
+  float g = texelFetch(Grad, k).x;
   if (p.use_scale != 0) g *= texelFetch(Scale, 0).x;
   if (p.decoupled != 0) w *= 1.0 - p.lr * p.wd;
   else g += p.wd * w;
-  float mi = p.b1 * m[i] + p.omb1 * g;
-  float vi = p.b2 * v[i] + p.omb2 * g * g;
-  m[i] = mi;
-  v[i] = vi;
-  param[i] = w - p.lr * (mi / p.bc1) / (sqrt(vi) / sqrt(p.bc2) + p.eps);
+  float mi = p.b1 * imageLoad(M, k).x + p.omb1 * g;
+  float vi = p.b2 * imageLoad(V, k).x + p.omb2 * g * g;
+  imageStore(M, k, vec4(mi));
+  imageStore(V, k, vec4(vi));
+  imageStore(Param, k, vec4(w - p.lr * (mi / p.bc1) / (sqrt(vi) / sqrt(p.bc2) + p.eps)));
 }

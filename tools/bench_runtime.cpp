@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "kernels/adam.h"
 #include "kernels/basic.h"
 
 using namespace vkdba;
@@ -108,6 +109,12 @@ int main(int argc, char** argv) {
     Tensor s = make_tensor(dev, {1}, "bw.sum"), scratch = make_tensor(dev, {ops::reduce_scratch_elems(n)}, "bw.scratch");
     double tr = time_ms(reps, [&] { Recorder r(dev); ops::reduce(r, a, s, ops::ReduceOp::Sum, scratch); r.run(); });
     std::printf("  %-42s %12.3f %10.2f\n", "sum reduction (read only)", tr, n * 4.0 / tr * 1e-6);
+    // The optimiser's step: parameters, moments and gradients of n values, 4 streams read, 3 written.
+    {
+      Tensor g = make_tensor(dev, {n}, "bw.grad"), m = make_tensor(dev, {n}, "bw.m"), v = make_tensor(dev, {n}, "bw.v");
+      double ta = time_ms(reps, [&] { Recorder r(dev); ops::adam_step(r, a, g, m, v, 1, {}); r.run(); });
+      std::printf("  %-42s %12.3f %10.2f\n", "adam step (4 streams read, 3 written)", ta, 7.0 * n * 4 / ta * 1e-6);
+    }
 
     if (!trace.empty() && di.timestamps) {
       dev.set_profiling(true);
