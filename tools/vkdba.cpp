@@ -46,6 +46,7 @@ options:
   --lr X               Adam learning rate (default 2e-4)
   --pose-lr-scale X    the pose networks' learning rate is lr times X (default 1)
   --max-depth X        depth of disparity 0 (default 100, Monodepth2's)
+  --init-depth X       depth the disparity heads start at (default: sqrt(min * max depth); 0: Monodepth2's random bias)
   --depth-norm depth|disp|none  what BA and the warp see: depth / its mean, disparity / its mean, or raw depth
   --translation-scale X  t = X v for the pose network's 6-vector v (rotation stays 0.01 w)
   --seed N             seed of initialisation, data order and augmentation (default 0)
@@ -65,7 +66,8 @@ options:
 struct Args {
   std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out;
   int64_t steps = 0, profile_step = -1, max_images = -1;
-  double minutes = -1, lr = 2e-4, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01;
+  double minutes = -1, lr = 2e-4, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
+         init_depth = model::ModelConfig::kInitDepthGeometric;
   std::string depth_norm = "depth";
   int epochs = 20, batch = 4, checkpoint_every = 100, picture_every = 100, val_every = 200, ba_iterations = 0;
   uint64_t seed = 0;
@@ -103,6 +105,7 @@ static Args parse(int argc, char** argv) {
       else if (f == "--batch") a.batch = std::stoi(value("--batch"));
       else if (f == "--lr") a.lr = std::stod(value("--lr"));
       else if (f == "--max-depth") a.max_depth = std::stod(value("--max-depth"));
+      else if (f == "--init-depth") a.init_depth = std::stod(value("--init-depth"));
       else if (f == "--depth-norm") a.depth_norm = value("--depth-norm");
       else if (f == "--translation-scale") a.translation_scale = std::stod(value("--translation-scale"));
       else if (f == "--pose-lr-scale") a.pose_lr_scale = std::stod(value("--pose-lr-scale"));
@@ -133,6 +136,7 @@ static model::ModelConfig model_config(const Args& a) {
   m.batch = a.batch;
   m.seed = a.seed;
   m.max_depth = static_cast<float>(a.max_depth);
+  m.init_depth = static_cast<float>(a.init_depth);
   m.translation_scale = static_cast<float>(a.translation_scale);
   m.depth_norm = model::parse_depth_norm(a.depth_norm);
   if (a.ba_iterations > 0) m.ba_options.iterations = a.ba_iterations;

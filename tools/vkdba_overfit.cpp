@@ -3,11 +3,13 @@
 // same batch and the gradient norm of each parameter group (depth encoder, depth decoder, pose
 // networks, BA). A model whose backward chain and optimiser work drives the photometric loss
 // well below the identity loss within a few dozen steps.
-//   vkdba_overfit [--data DIR] [--steps N] [--lr X] [--pose-lr-scale X] [--ba off|on|prior]
+//   vkdba_overfit [--data DIR] [--steps N] [--lr X] [--pose-lr-scale X] [--ba off|on|prior] [--init-depth X]
+//                 (prints the loss, gradient norms and, every 10 steps, the batch's own depth abs_rel)
 //   vkdba_overfit --baselines   (scores the ground truth, a flat map and a ground plane)
 //   vkdba_overfit --gt-check    (the first batch warped with the generator's exact depth and pose)
 //   vkdba_overfit --pose-check CKPT [--ba off] [--translation-scale X] [--depth-norm N]
 //                               (a checkpoint's pose network against the exact translations)
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -55,6 +57,48 @@ static Eigen::Matrix4d exact_pose(const std::string& root, const std::string& id
   is >> drive >> frame;
   const auto P = data::read_odometry_poses(root + "/" + drive + "/exact/poses_cam0.txt");
   return P.at(frame + offset).inverse() * P.at(frame);
+}
+
+// The generator's exact depth of batch image bi at the batch's size (0 where there is none).
+static cv::Mat exact_depth(const std::string& root, const data::Batch& b, int bi) {
+  std::istringstream is(b.ids[bi]);
+  std::string drive, side;
+  long frame = 0;
+  is >> drive >> frame >> side;
+  char name[32];
+  std::snprintf(name, sizeof name, "%010ld.png", frame);
+  cv::Mat d = data::load_depth_png(root + "/" + drive + "/exact/depth_0" + (side == "r" ? "3" : "2") + "/" + name);
+  cv::resize(d, d, cv::Size(b.W, b.H), 0, 0, cv::INTER_NEAREST);
+  return d;
+}
+
+// abs_rel of the network's own depth on the batch it is fitting (median-scaled per image, the
+// lower 59% of rows as the Garg crop keeps, exact depth in (0, 80]): whether depth can be
+// learnt at all, apart from generalising to the test drive.
+static double batch_abs_rel(const std::string& root, const data::Batch& b, const std::vector<float>& disp,
+                            float min_depth, float max_depth) {
+  double sum = 0;
+  int64_t n = 0;
+  for (int bi = 0; bi < b.B; ++bi) {
+    const cv::Mat g = exact_depth(root, b, bi);
+    std::vector<double> gt, pr;
+    for (int y = static_cast<int>(0.40810811 * b.H); y < b.H; ++y)
+      for (int x = 0; x < b.W; ++x) {
+        const float v = g.at<float>(y, x);
+        if (v <= 0 || v > 80) continue;
+        const double s = disp[(static_cast<size_t>(bi) * b.H + y) * b.W + x];
+        gt.push_back(v);
+        pr.push_back(1.0 / (1.0 / max_depth + (1.0 / min_depth - 1.0 / max_depth) * s));
+      }
+    if (gt.empty()) continue;
+    auto med = [](std::vector<double> v) {
+      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+      return v[v.size() / 2];
+    };
+    const double scale = med(gt) / med(pr);
+    for (size_t i = 0; i < gt.size(); ++i) sum += std::abs(pr[i] * scale - gt[i]) / gt[i], ++n;
+  }
+  return n ? sum / n : 0.0;
 }
 
 // The data's conventions checked with the generator's exact answers: the first batch's sources
@@ -176,7 +220,7 @@ int main(int argc, char** argv) {
     std::string posecheck;
     double tscale = 0.01;
     std::string depth_norm = "depth";
-    double lr = 2e-4, pose_lr_scale = 1;
+    double lr = 2e-4, pose_lr_scale = 1, init_depth = model::ModelConfig::kInitDepthGeometric;
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
       auto val = [&]() -> std::string {
@@ -193,8 +237,9 @@ int main(int argc, char** argv) {
       else if (f == "--pose-check") posecheck = val();
       else if (f == "--translation-scale") tscale = std::stod(val());
       else if (f == "--depth-norm") depth_norm = val();
+      else if (f == "--init-depth") init_depth = std::stod(val());
       else fail("unknown option '", f, "' (--data DIR, --steps N, --lr X, --pose-lr-scale X, --ba off|on|prior, --baselines, "
-                "--gt-check, --pose-check CKPT, --translation-scale X, --depth-norm depth|disp|none)");
+                "--gt-check, --pose-check CKPT, --translation-scale X, --depth-norm depth|disp|none, --init-depth X)");
     }
     Device dev;
     train::TrainConfig tc;
@@ -202,6 +247,7 @@ int main(int argc, char** argv) {
     tc.model.ba = model::parse_ba_mode(ba);
     tc.model.translation_scale = static_cast<float>(tscale);
     tc.model.depth_norm = model::parse_depth_norm(depth_norm);
+    tc.model.init_depth = static_cast<float>(init_depth);
     const auto ds = data::generate_default_dataset(data, 0, tc.model.height, tc.model.width);
     tc.data.root = ds.root;
     tc.data.split_file = ds.train_split;
@@ -287,6 +333,9 @@ int main(int argc, char** argv) {
       }
       std::printf("step %3d loss %.5f photo0 %.5f smooth0 %.2e |g| %.3e", s, t["loss"], t["photometric_0"],
                   t["smoothness_0"], t["grad_norm"]);
+      if (s % 10 == 0 || s == 1)
+        std::printf(" batch_abs_rel %.4f", batch_abs_rel(ds.root, b, tr.model().executor().tensor(tr.model().disp0).download(),
+                                                        tc.model.min_depth, tc.model.max_depth));
       for (auto& [k, v] : g) std::printf(" %s %.2e", k.c_str(), std::sqrt(v));
       std::printf("\n");
       std::fflush(stdout);

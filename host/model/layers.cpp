@@ -41,7 +41,8 @@ Value Layers::param_const(const std::string& name, const Shape& shape, float v, 
   return g_.param(name, shape, std::vector<float>(static_cast<size_t>(shape_numel(shape)), v), trainable);
 }
 
-Value Layers::conv(const std::string& name, Value x, int out_ch, int k, int stride, bool bias, bool reflect, Init init) {
+Value Layers::conv(const std::string& name, Value x, int out_ch, int k, int stride, bool bias, bool reflect, Init init,
+                   std::optional<float> bias_init) {
   const Shape& xs = shape(x);
   if (xs.size() != 4) fail("conv '", name, "': input '", g_.desc(x).name, "' is ", shape_text(xs), ", not NCHW");
   const int64_t cin = xs[1];
@@ -49,7 +50,8 @@ Value Layers::conv(const std::string& name, Value x, int out_ch, int k, int stri
   Value w, b;
   if (init == Init::KaimingFanOut) w = param_normal(name + ".weight", ws, std::sqrt(2.0 / (out_ch * k * k)));
   else w = param_uniform(name + ".weight", ws, 1.0 / std::sqrt(static_cast<double>(cin * k * k)));
-  if (bias) b = param_uniform(name + ".bias", {out_ch}, 1.0 / std::sqrt(static_cast<double>(cin * k * k)));
+  if (bias && bias_init) b = param_const(name + ".bias", {out_ch}, *bias_init);
+  else if (bias) b = param_uniform(name + ".bias", {out_ch}, 1.0 / std::sqrt(static_cast<double>(cin * k * k)));
   ops::Conv2dParams p;
   p.stride = stride;
   p.pad = k / 2;

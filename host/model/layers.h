@@ -3,6 +3,7 @@
 // the op's pair (backward accumulates), with PyTorch-style parameter names so the weights load
 // into the same network written in PyTorch (tools/gen_model_golden.py).
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -27,8 +28,9 @@ class Layers {
   bool training() const { return training_; }
   const Shape& shape(Value v) const { return g_.shape(v); }
 
+  // bias_init: every bias starts at this value instead of the init's random one.
   Value conv(const std::string& name, Value x, int out_ch, int k, int stride, bool bias, bool reflect = false,
-             Init init = Init::TorchDefault);
+             Init init = Init::TorchDefault, std::optional<float> bias_init = std::nullopt);
   Value batchnorm(const std::string& name, Value x);
   Value act(const std::string& name, Value x, ops::Activation a);
   Value maxpool(const std::string& name, Value x);

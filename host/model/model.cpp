@@ -1,5 +1,6 @@
 #include "host/model/model.h"
 
+#include <cmath>
 #include <cstring>
 #include <sstream>
 
@@ -71,6 +72,18 @@ ModelConfig preset_config(const std::string& name) {
   return c;
 }
 
+DecoderConfig ModelConfig::decoder_config() const {
+  DecoderConfig d = decoder;
+  if (init_depth == 0) return d;
+  const double d0 = init_depth > 0 ? init_depth : std::sqrt(double(min_depth) * max_depth);
+  if (d0 <= min_depth || d0 >= max_depth)
+    fail("the initial depth ", d0, " must lie inside the depth range (", min_depth, ", ", max_depth, ")");
+  // disp_to_depth: 1/depth = 1/max + (1/min - 1/max) * sigmoid(logit)
+  const double s = (1.0 / d0 - 1.0 / max_depth) / (1.0 / min_depth - 1.0 / max_depth);
+  d.head_bias = static_cast<float>(std::log(s / (1.0 - s)));
+  return d;
+}
+
 std::map<std::string, std::string> ModelConfig::to_metadata() const {
   std::map<std::string, std::string> m;
   auto arr = [](const auto& a) {
@@ -99,6 +112,7 @@ std::map<std::string, std::string> ModelConfig::to_metadata() const {
   m["model.ba.iterations"] = std::to_string(ba_options.iterations);
   m["model.ba.prior_weight"] = num(prior_weight);
   m["model.depth_range"] = num(min_depth) + "," + num(max_depth);
+  m["model.init_depth"] = num(init_depth);
   m["model.scales"] = std::to_string(scales);
   m["model.translation_scale"] = num(translation_scale);
   m["model.depth_norm"] = depth_norm_name(depth_norm);
@@ -401,7 +415,7 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   if (ba)
     for (int i = 0; i < 5; ++i) tfeat[i] = L.frames("encoder.target_" + std::to_string(i), enc[i], F, 0, 1);
   // D0 = depth(I_t)
-  std::vector<Value> disps = depth_decoder(L, "depth", tfeat, H, W, cfg.decoder);
+  std::vector<Value> disps = depth_decoder(L, "depth", tfeat, H, W, cfg.decoder_config());
   // T0 = pose(I_t, I_s), one pair per source
   std::vector<Value> penc = resnet18_encoder(L, "pose_encoder", h.pairs, cfg.pose_encoder);
   Value T0 = pose_vec(g, "pose_vec", pose_decoder(L, "pose", penc[4], cfg.pose_channels, cfg.translation_scale / 0.01f), B, S);
@@ -500,7 +514,7 @@ DepthInference::DepthInference(Device& dev, graph::ParamStore& params, const Mod
   Layers L(*graph_, cfg.seed, false);
   in_ = graph_->input("image", {batch, 3, cfg.height, cfg.width});
   auto enc = resnet18_encoder(L, "encoder", in_, cfg.encoder);
-  auto disps = depth_decoder(L, "depth", enc, cfg.height, cfg.width, cfg.decoder);
+  auto disps = depth_decoder(L, "depth", enc, cfg.height, cfg.width, cfg.decoder_config());
   depth_ = disp_to_depth(*graph_, "depth_0.from_disp", disps[0], cfg.min_depth, cfg.max_depth);
   graph_->keep(depth_);
   graph::ExecutorOptions eo;
@@ -545,7 +559,7 @@ PoseInference::PoseInference(Device& dev, graph::ParamStore& params, const Model
     auto enc = resnet18_encoder(L, "encoder", frames_, cfg.encoder);
     std::vector<Value> tfeat(5);
     for (int i = 0; i < 5; ++i) tfeat[i] = L.frames("encoder.target_" + std::to_string(i), enc[i], 2, 0, 1);
-    auto disps = depth_decoder(L, "depth", tfeat, H, W, cfg.decoder);
+    auto disps = depth_decoder(L, "depth", tfeat, H, W, cfg.decoder_config());
     pose_ = ba_stage(*graph_, L, cfg, enc, 2, 1, normalised_depth(*graph_, "depth_0", disps[0], cfg), pose_, K_).T;
   }
   graph_->keep(pose_);

@@ -52,6 +52,13 @@ struct ModelConfig {
   BAOptions ba_options;       // levels, iterations, ...; depth_prior is set by BAMode::Prior
   double prior_weight = 0.1;  // mu of the depth prior in BAMode::Prior
   float min_depth = 0.1f, max_depth = 100.0f;
+  // The depth the disparity heads start at (their bias; see decoder_config). Monodepth2's
+  // random bias starts the sigmoid near 0.5: depth ~0.2, within 2x of min_depth, so a scene
+  // whose near ground must be 3-4x nearer than its middle has to push everything else far
+  // first. kInitDepthGeometric starts at sqrt(min_depth * max_depth), with room both ways;
+  // 0 keeps Monodepth2's random bias.
+  static constexpr float kInitDepthGeometric = -1.0f;
+  float init_depth = kInitDepthGeometric;
   float translation_scale = 0.01f;  // t = translation_scale * v
   DepthNorm depth_norm = DepthNorm::DepthMean;  // what BA and the warp see (see DepthNorm)
   int scales = 4;
@@ -59,6 +66,8 @@ struct ModelConfig {
   ops::PhotometricLossOptions photometric = default_photometric();
   uint64_t seed = 0;
 
+  // The depth decoder's config with the heads' bias from init_depth.
+  DecoderConfig decoder_config() const;
   // Every field as text, for checkpoint metadata; a checkpoint of another config is refused.
   std::map<std::string, std::string> to_metadata() const;
 };

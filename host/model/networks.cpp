@@ -52,7 +52,8 @@ std::vector<Value> depth_decoder(Layers& L, const std::string& prefix, const std
     x = conv_block(L, up + "_1", x, cfg.ch[i], cfg.batchnorm);
     if (i < 4) {
       const std::string d = p + "dispconv_" + std::to_string(i);
-      disps[i] = L.act(d + ".sigmoid", L.conv(d, x, 1, 3, 1, true, true), Activation::Sigmoid);
+      disps[i] = L.act(d + ".sigmoid", L.conv(d, x, 1, 3, 1, true, true, Init::TorchDefault, cfg.head_bias),
+                       Activation::Sigmoid);
     }
   }
   return disps;

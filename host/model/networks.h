@@ -8,6 +8,7 @@
 //    concat, 3x3 conv: features at 1/2, 1/4 and 1/8 of the input for the BA layer.
 //  - pose_decoder: Monodepth2's pose decoder to one 6-vector per frame pair.
 #include <array>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -26,6 +27,8 @@ std::vector<Value> resnet18_encoder(Layers& L, const std::string& prefix, Value 
 struct DecoderConfig {
   std::array<int, 5> ch = {16, 32, 64, 128, 256};
   bool batchnorm = false;  // BN after each decoder conv but the disparity heads
+  // The disparity heads' initial bias (the sigmoid's logit); unset: PyTorch's random init.
+  std::optional<float> head_bias;
 };
 
 // feats: the encoder's five maps; H, W: the input size. Returns the sigmoid disparities at
