@@ -18,7 +18,9 @@ void adam_step(Recorder& rec, const Tensor& params, const Tensor& grads, const T
   } pc{uint32_t(params.numel()), float(p.lr), float(p.beta1), float(p.beta2), float(p.eps), float(p.weight_decay),
        float(1.0 - std::pow(p.beta1, double(step))), float(1.0 - std::pow(p.beta2, double(step))),
        float(1.0 - p.beta1), float(1.0 - p.beta2), p.decoupled ? 1u : 0u, grad_scale.defined() ? 1u : 0u};
-  rec.dispatch("adam", {texel_rw(params), texel(grads), texel_rw(m), texel_rw(v), texel(grad_scale.defined() ? grad_scale : grads)},
+  rec.dispatch("adam",
+               {inout(params), texel(grads), inout(m), inout(v), texel(grad_scale.defined() ? grad_scale : grads),
+                texel(params), texel(m), texel(v)},
                pc, groups_1d(rec.device(), params.numel(), 256), {},
                {12.0 * params.numel(), 28.0 * params.numel(), shape_text(params.shape)});
 }

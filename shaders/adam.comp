@@ -7,13 +7,17 @@
 //   param -= lr * (m / bc1) / (sqrt(v / bc2) + eps)     (decoupled decay first: param *= 1 - lr*wd)
 #include "common.glsl"
 layout(local_size_x = 256) in;
-// Storage texel buffers, not storage buffers: lavapipe scalarises storage-buffer loads, and the
-// step is bound by the three read-modify-write streams.
-layout(binding = 0, r32f) uniform imageBuffer Param;
+// Param, M and V are each bound twice: read as texels (lavapipe scalarises storage-buffer loads,
+// and imageLoad/imageStore are slower still) and written as storage buffers. Each invocation
+// reads its own element before writing it, so the two views never race.
+layout(std430, binding = 0) writeonly buffer Param { float param[]; };
 layout(binding = 1) uniform samplerBuffer Grad;
-layout(binding = 2, r32f) uniform imageBuffer M;
-layout(binding = 3, r32f) uniform imageBuffer V;
+layout(std430, binding = 2) writeonly buffer M { float m[]; };
+layout(std430, binding = 3) writeonly buffer V { float v[]; };
 layout(binding = 4) uniform samplerBuffer Scale;  // Scale[0] multiplies every gradient
+layout(binding = 5) uniform samplerBuffer ParamOld;
+layout(binding = 6) uniform samplerBuffer MOld;
+layout(binding = 7) uniform samplerBuffer VOld;
 layout(push_constant) uniform P {
   uint n;
   float lr, b1, b2, eps, wd, bc1, bc2;
@@ -24,14 +28,14 @@ void main() {
   uint i = linear_id();
   if (i >= p.n) return;
   const int k = int(i);
-  float w = imageLoad(Param, k).x;
+  float w = texelFetch(ParamOld, k).x;
   float g = texelFetch(Grad, k).x;
   if (p.use_scale != 0) g *= texelFetch(Scale, 0).x;
   if (p.decoupled != 0) w *= 1.0 - p.lr * p.wd;
   else g += p.wd * w;
-  float mi = p.b1 * imageLoad(M, k).x + p.omb1 * g;
-  float vi = p.b2 * imageLoad(V, k).x + p.omb2 * g * g;
-  imageStore(M, k, vec4(mi));
-  imageStore(V, k, vec4(vi));
-  imageStore(Param, k, vec4(w - p.lr * (mi / p.bc1) / (sqrt(vi) / sqrt(p.bc2) + p.eps)));
+  float mi = p.b1 * texelFetch(MOld, k).x + p.omb1 * g;
+  float vi = p.b2 * texelFetch(VOld, k).x + p.omb2 * g * g;
+  m[k] = mi;
+  v[k] = vi;
+  param[k] = w - p.lr * (mi / p.bc1) / (sqrt(vi) / sqrt(p.bc2) + p.eps);
 }

@@ -31,7 +31,6 @@ inline Arg out(const Tensor& t) { return {t, Access::Write}; }
 inline Arg inout(const Tensor& t) { return {t, Access::ReadWrite}; }
 inline Arg texel(const Tensor& t) { return {t, Access::Read, TexelFormat::R32F}; }
 inline Arg texel4(const Tensor& t) { return {t, Access::Read, TexelFormat::RGBA32F}; }
-inline Arg texel_rw(const Tensor& t) { return {t, Access::ReadWrite, TexelFormat::R32F}; }  // r32f imageBuffer
 
 struct Cost {
   double flops = 0, bytes = 0;
