@@ -75,7 +75,8 @@ static cv::Mat exact_depth(const std::string& root, const data::Batch& b, int bi
 // abs_rel of the network's own depth on the batch it is fitting (median-scaled per image, the
 // lower 59% of rows as the Garg crop keeps, exact depth in (0, 80]): whether depth can be
 // learnt at all, apart from generalising to the test drive.
-static double batch_abs_rel(const std::string& root, const data::Batch& b, const std::vector<float>& disp,
+// values: the sigmoid disparity (min_depth > 0) or a depth (min_depth = 0).
+static double batch_abs_rel(const std::string& root, const data::Batch& b, const std::vector<float>& values,
                             float min_depth, float max_depth) {
   double sum = 0;
   int64_t n = 0;
@@ -86,9 +87,9 @@ static double batch_abs_rel(const std::string& root, const data::Batch& b, const
       for (int x = 0; x < b.W; ++x) {
         const float v = g.at<float>(y, x);
         if (v <= 0 || v > 80) continue;
-        const double s = disp[(static_cast<size_t>(bi) * b.H + y) * b.W + x];
+        const double s = values[(static_cast<size_t>(bi) * b.H + y) * b.W + x];
         gt.push_back(v);
-        pr.push_back(1.0 / (1.0 / max_depth + (1.0 / min_depth - 1.0 / max_depth) * s));
+        pr.push_back(min_depth > 0 ? 1.0 / (1.0 / max_depth + (1.0 / min_depth - 1.0 / max_depth) * s) : s);
       }
     if (gt.empty()) continue;
     auto med = [](std::vector<double> v) {
@@ -220,6 +221,7 @@ int main(int argc, char** argv) {
     std::string posecheck;
     double tscale = 0.01;
     std::string depth_norm = "depth";
+    bool network_depth = false;
     double lr = 2e-4, pose_lr_scale = 1, init_depth = model::ModelConfig::kInitDepthGeometric;
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
@@ -238,8 +240,9 @@ int main(int argc, char** argv) {
       else if (f == "--translation-scale") tscale = std::stod(val());
       else if (f == "--depth-norm") depth_norm = val();
       else if (f == "--init-depth") init_depth = std::stod(val());
+      else if (f == "--synthesis-depth") network_depth = val() == "network";
       else fail("unknown option '", f, "' (--data DIR, --steps N, --lr X, --pose-lr-scale X, --ba off|on|prior, --baselines, "
-                "--gt-check, --pose-check CKPT, --translation-scale X, --depth-norm depth|disp|none, --init-depth X)");
+                "--gt-check, --pose-check CKPT, --translation-scale X, --depth-norm depth|disp|none, --init-depth X, --synthesis-depth refined|network)");
     }
     Device dev;
     train::TrainConfig tc;
@@ -248,6 +251,7 @@ int main(int argc, char** argv) {
     tc.model.translation_scale = static_cast<float>(tscale);
     tc.model.depth_norm = model::parse_depth_norm(depth_norm);
     tc.model.init_depth = static_cast<float>(init_depth);
+    tc.model.synthesis_refined_depth = !network_depth;
     const auto ds = data::generate_default_dataset(data, 0, tc.model.height, tc.model.width);
     tc.data.root = ds.root;
     tc.data.split_file = ds.train_split;
@@ -336,6 +340,8 @@ int main(int argc, char** argv) {
       if (s % 10 == 0 || s == 1)
         std::printf(" batch_abs_rel %.4f", batch_abs_rel(ds.root, b, tr.model().executor().tensor(tr.model().disp0).download(),
                                                         tc.model.min_depth, tc.model.max_depth));
+      if ((s % 10 == 0 || s == 1) && tc.model.ba != model::BAMode::Off)
+        std::printf(" (after BA %.4f)", batch_abs_rel(ds.root, b, tr.model().executor().tensor(tr.model().depth_out).download(), 0, 0));
       for (auto& [k, v] : g) std::printf(" %s %.2e", k.c_str(), std::sqrt(v));
       std::printf("\n");
       std::fflush(stdout);

@@ -113,6 +113,7 @@ std::map<std::string, std::string> ModelConfig::to_metadata() const {
   m["model.ba.prior_weight"] = num(prior_weight);
   m["model.depth_range"] = num(min_depth) + "," + num(max_depth);
   m["model.init_depth"] = num(init_depth);
+  m["model.synthesis_depth"] = synthesis_refined_depth ? "refined" : "network";
   m["model.scales"] = std::to_string(scales);
   m["model.translation_scale"] = num(translation_scale);
   m["model.depth_norm"] = depth_norm_name(depth_norm);
@@ -430,7 +431,7 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   Value T = T0, D_hat = depth[0];
   if (ba) {
     BAOut r = ba_stage(g, L, cfg, enc, F, S, depth[0], T0, h.K);
-    D_hat = r.D;
+    if (cfg.synthesis_refined_depth) D_hat = r.D;
     T = r.T;
   }
 
@@ -452,7 +453,7 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
     // (at scale 0 with BA: the refined depth's disparity).
     const Shape& ds = g.shape(disps[s]);
     Value img = s == 0 ? h.target : L.resize("target_" + std::to_string(s), h.target, ops::Resample::Area, ds[2], ds[3]);
-    Value disp = s == 0 && ba ? reciprocal(g, "ba.disparity", D_hat) : disps[s];
+    Value disp = s == 0 && ba && cfg.synthesis_refined_depth ? reciprocal(g, "ba.disparity", D_hat) : disps[s];
     // On the disparity divided by its per-image mean (Monodepth2's norm_disp): the photometric
     // term is blind to the depth's scale (the warp sees mean-normalised depth), so a smoothness
     // term on the raw disparity would be the only pull on that scale, towards disp -> 0, which

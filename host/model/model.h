@@ -59,6 +59,11 @@ struct ModelConfig {
   // 0 keeps Monodepth2's random bias.
   static constexpr float kInitDepthGeometric = -1.0f;
   float init_depth = kInitDepthGeometric;
+  // With BA, whether view synthesis at scale 0 uses the BA-refined depth (the spec) or the depth
+  // CNN's own (the refined poses either way). The refined depth is free per pixel: on one batch
+  // it reaches a lower photometric error than the exact geometry while its abs_rel grows
+  // (vkdba_overfit), so the CNN learns from a target that is not the scene.
+  bool synthesis_refined_depth = true;
   float translation_scale = 0.01f;  // t = translation_scale * v
   DepthNorm depth_norm = DepthNorm::DepthMean;  // what BA and the warp see (see DepthNorm)
   int scales = 4;
