@@ -135,9 +135,13 @@ int gemm_width4(const GemmTiles& t, int S, int KW) {
 // rows OY0.. of the YH x YW padded grid), and which input rows / kernel rows it reads (IY0, KY0
 // of WKH rows; KH is then the number of kernel rows run).
 struct Place { int oy0, oys, ox0, oxs, yh, yw, iy0, ky0, wkh; };
+// The input gradient reading the weight [K, C, FKH, FKW] itself (WDIRECT): GEMM tap (ky, kx) is
+// source tap (wy0 - ws*ky, wx0 - ws*kx).
+struct WDirect { int fkh, fkw, wy0, wx0, ws; };
 void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y, int N, int R, int M,
           int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t, uint32_t mode, double flops,
-          const std::string& lbl, const Tensor* dx = nullptr, int pado = 0, const Place* place = nullptr, int splits = 1) {
+          const std::string& lbl, const Tensor* dx = nullptr, int pado = 0, const Place* place = nullptr, int splits = 1,
+          const WDirect* wd = nullptr) {
   const int Mp4 = int(ceil_div(M, t.tm) * t.tm / 4);  // the weight's rows, padded to whole tiles
   const Place pl = place ? *place : Place{0, 1, 0, 1, OH, OW, 0, 0, KH};
   const int RC = (R + splits - 1) / splits;  // input channels per split (workgroup z)
@@ -148,7 +152,10 @@ void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias,
   rec.dispatch("conv2d_gemm",
                {texel4(xp), texel4(wt), texel(bias ? *bias : wt), mode == 1 ? inout(y) : out(y),
                 mode == 2 ? inout(*dx) : in(bias ? *bias : wt)},
-               pc, grid, {t.wg, t.tm, t.tn, uint32_t(KH), uint32_t(KW), uint32_t(S), bias ? 1u : 0u, mode, uint32_t(pado)},
+               pc, grid,
+               {t.wg, t.tm, t.tn, uint32_t(KH), uint32_t(KW), uint32_t(S), bias ? 1u : 0u, mode, uint32_t(pado),
+                wd ? 1u : 0u, uint32_t(wd ? wd->fkh : 1), uint32_t(wd ? wd->fkw : 1), uint32_t(wd ? wd->wy0 : 0),
+                uint32_t(wd ? wd->wx0 : 0), uint32_t(wd ? wd->ws : 1)},
                {flops, 4.0 * (xp.numel() + wt.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
 }
 
@@ -172,19 +179,28 @@ int gemm_splits(const Device& dev, const GemmTiles& t, int N, int OH, int M, int
 // gemm_splits() asks for it.
 void gemm_split(Recorder& rec, Arena* arena, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y,
                 int N, int R, int M, int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t,
-                uint32_t mode, double flops, const std::string& lbl) {
+                uint32_t mode, double flops, const std::string& lbl, const WDirect* wd = nullptr) {
   int splits = gemm_splits(rec.device(), t, N, OH, M, R, KH, KW);
   if (splits > 1) splits = (R + (R + splits - 1) / splits - 1) / ((R + splits - 1) / splits);  // no empty split
   if (splits <= 1) {
-    gemm(rec, xp, wt, bias, y, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, mode, flops, lbl);
+    gemm(rec, xp, wt, bias, y, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, mode, flops, lbl, nullptr, 0, nullptr, 1, wd);
     return;
   }
   Tensor part = temp(rec, arena, {int64_t(splits), y.numel()}, "conv2d.gemm_partials");
-  gemm(rec, xp, wt, nullptr, part, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, 0, flops, lbl, nullptr, 0, nullptr, splits);
+  gemm(rec, xp, wt, nullptr, part, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, 0, flops, lbl, nullptr, 0, nullptr, splits,
+       wd);
   struct { uint32_t n, splits, plane, M; } pr{uint32_t(y.numel()), uint32_t(splits), uint32_t(OH * OW), uint32_t(M)};
   rec.dispatch("conv2d_splitk_reduce", {texel(part), texel(bias ? *bias : part), mode == 1 ? inout(y) : out(y)}, pr,
                groups_1d(rec.device(), y.numel(), 256), {mode == 1 ? 1u : 0u, bias ? 1u : 0u},
                {double(part.numel()), 4.0 * (part.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
+}
+
+// The input-gradient GEMMs read the weight in place (no flipped transpose) when 4 input
+// channels of one tap are 4 floats apart in whole vec4s: C a multiple of 4, w vec4-aligned.
+bool g_no_direct = false;
+bool weight_direct(const Device& dev, const Tensor& w, const Geometry& g) {
+  const uint64_t align = std::max<uint64_t>(16, dev.info().min_texel_align);
+  return !g_no_direct && g.C % 4 == 0 && w.offset % align == 0;
 }
 
 }  // namespace
@@ -231,6 +247,7 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     // coordinate is (ry, rx) mod S) is a stride-1 convolution of dy with a Ty x Tx sub-kernel,
     // run through the same GEMM (4 dispatches for S = 2) instead of the scalar-fetch gather.
     const bool phase_path = g.S > 1 && !g.reflect && g.S <= 2;
+    const bool direct = weight_direct(rec.device(), w, g);
     if (phase_path) {
       struct Ph { Phase ph; int iy0, ix0, Ha, Wa, pady, padx; GemmTiles t; int Ws4; };
       std::vector<Ph> phs;
@@ -263,11 +280,12 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
                              same ? Ws4 : q.Ws4, "conv2d.dy_phase", lbl, q.padx);
         if (same) shared = dyp;
         const int hs = same ? Hs : q.Ha + q.ph.Ty - 1, ws4 = same ? Ws4 : q.Ws4;
-        Tensor wt = transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, q.t.tm) * q.t.tm), lbl, &q.ph);
+        const WDirect wd{g.KH, g.KW, q.ph.ry + g.S * (q.ph.Ty - 1), q.ph.rx + g.S * (q.ph.Tx - 1), g.S};
+        Tensor wt = direct ? w : transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, q.t.tm) * q.t.tm), lbl, &q.ph);
         const Place pl{q.iy0, g.S, q.ix0, g.S, g.H, g.W, 0, 0, q.ph.Ty};
         const double f = 2.0 * g.N * q.Ha * q.Wa * g.C * g.K * q.ph.Ty * q.ph.Tx;
         gemm(rec, dyp, wt, nullptr, dx, g.N, g.K, g.C, q.Ha, q.Wa, hs, ws4, q.ph.Ty, q.ph.Tx, 1, q.t, 1, f, lbl, nullptr, 0,
-             &pl);
+             &pl, 1, direct ? &wd : nullptr);
       }
     } else if (gemm_path) {
       // Stride 1: the input gradient (over the padded grid for reflection) is the convolution of
@@ -278,7 +296,10 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
       const int Hp = g.OH + 2 * dpad;
       const int Wp4 = std::max(gemm_width4(t, 1, g.KW), (g.OW + 2 * dpad + 3) / 4);
       Tensor dyp = stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, dpad, false, Hp, Wp4, "conv2d.dy_padded", lbl);
-      Tensor wt = transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, t.tm) * t.tm), lbl);
+      Tensor wt = direct ? w : transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, t.tm) * t.tm), lbl);
+      // Kernel rows KY0.. of the flipped kernel: source rows KH-1-KY0 downwards.
+      const WDirect wd0{g.KH, g.KW, g.KH - 1, g.KW - 1, 1}, wd2{g.KH, g.KW, 0, g.KW - 1, 1};
+      const WDirect* d0 = direct ? &wd0 : nullptr;
       if (g.reflect && g.pad == 1 && g.KH == 3) {
         // The padded grid's outer rows read only the one kernel row that meets dy (the rest is
         // its zero padding): run them with that row alone, the image rows with all three.
@@ -286,14 +307,16 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
         const GemmTiles t1 = gemm_tiles(rec.device(), g.N, GW, g.C, g.KW);  // same tile, narrower group
         const Place mid{1, 1, 0, 1, GH, GW, 1, 0, 3}, top{0, 1, 0, 1, GH, GW, 2, 2, 3},
             bot{GH - 1, 1, 0, 1, GH, GW, GH - 1, 0, 3};
-        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, g.H, GW, Hp, Wp4, 3, g.KW, 1, t, 2, flops, lbl, &dx, 1, &mid);
-        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &top);
-        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &bot);
+        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, g.H, GW, Hp, Wp4, 3, g.KW, 1, t, 2, flops, lbl, &dx, 1, &mid, 1, d0);
+        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &top, 1,
+             direct ? &wd2 : nullptr);
+        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &bot, 1, d0);
       } else {
         if (g.reflect)
-          gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 2, flops, lbl, &dx, g.pad);
+          gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 2, flops, lbl, &dx, g.pad,
+               nullptr, 1, d0);
         else
-          gemm_split(rec, arena, dyp, wt, nullptr, dx, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 1, flops, lbl);
+          gemm_split(rec, arena, dyp, wt, nullptr, dx, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 1, flops, lbl, d0);
       }
     } else {
       // The largest phase has ceil(G/S) rows and columns.

@@ -1,5 +1,6 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
 // Convolution as a register-tiled implicit GEMM over a staged, padded input (conv2d_stage) and
 // transposed weights (conv2d_wtrans): out[n,m,oy,ox] (+)= sum_{r,ky,kx} WT[r,ky,kx,m] *
 // Xp[n,r,oy*S+ky,ox*S+kx] (+ bias[m]). Used for the forward and, with the flipped weights over
@@ -17,6 +18,17 @@ layout(constant_id = 5) const int S = 1;
 layout(constant_id = 6) const uint BIAS = 0;
 layout(constant_id = 7) const uint ACCUM = 0;  // 0: write, 1: add, 2: split (below)
 layout(constant_id = 8) const int PADO = 0;    // ACCUM=2: the reflection padding of the output grid
+// WDIRECT=1 (input gradient): WT is the weight itself, [R, M, FKH, FKW] (R = K output channels,
+// M = C input channels, M a multiple of 4), read with no transposed copy: the 4 rows m..m+3 of
+// one r hold 4*FKH*FKW consecutive floats, FKH*FKW aligned vec4s, fetched once per r. GEMM tap
+// (ky, kx) reads the source tap (WY0 - WS*ky, WX0 - WS*kx): the kernel rotated by 180 degrees
+// (WS = 1), or one phase's rotated sub-kernel of a stride-WS input gradient.
+layout(constant_id = 9) const uint WDIRECT = 0;
+layout(constant_id = 10) const int FKH = 1;
+layout(constant_id = 11) const int FKW = 1;
+layout(constant_id = 12) const int WY0 = 0;
+layout(constant_id = 13) const int WX0 = 0;
+layout(constant_id = 14) const int WS = 1;
 layout(binding = 0) uniform samplerBuffer Xp;  // RGBA32F view of [N, R, Hp, Wp]
 layout(binding = 1) uniform samplerBuffer WT;  // RGBA32F view of [R, KH, KW, Mp]
 layout(binding = 2) uniform samplerBuffer Bias;
@@ -36,6 +48,8 @@ layout(push_constant) uniform P {
 
 const uint TM4 = TM / 4;
 const int NF = (S * (int(TN) - 1) + KW + 3) / 4;
+const int FKHW = FKH * FKW;
+const int NWV = WDIRECT != 0 ? FKHW : 1;
 
 void main() {
   const int tiles = p.N * p.OH * p.XT;
@@ -52,18 +66,35 @@ void main() {
   int xbase = (n * p.R * p.Hp + oy * S + p.IY0 + r0 * p.Hp) * p.Wp4 + (ox0 * S) / 4;
   int wbase = m40 + p.KY0 * KW * p.Mp4 + r0 * p.WKH * KW * p.Mp4;
   const int wskip = (p.WKH - KH) * KW * p.Mp4;
+  // WDIRECT: the first vec4 of row quad m40+i of r (quads past M clamped: their rows are dropped).
+  const int M4 = p.M / 4;
+  int wq[TM4];
+  for (uint i = 0; i < TM4; ++i) wq[i] = (r0 * M4 + min(m40 + int(i), M4 - 1)) * FKHW;
   for (int r = r0; r < r1; ++r) {
-    for (int ky = 0; ky < KH; ++ky) {
+    vec4 wv[TM4][NWV];
+    if (WDIRECT != 0) {
+      [[unroll]] for (uint i = 0; i < TM4; ++i) {
+        [[unroll]] for (int f = 0; f < NWV; ++f) wv[i][f] = texelFetch(WT, wq[i] + f);
+        wq[i] += M4 * FKHW;
+      }
+    }
+    [[unroll]] for (int ky = 0; ky < KH; ++ky) {
       vec4 row4[NF];
-      for (int f = 0; f < NF; ++f) row4[f] = texelFetch(Xp, xbase + ky * p.Wp4 + f);
-      for (int kx = 0; kx < KW; ++kx) {
+      [[unroll]] for (int f = 0; f < NF; ++f) row4[f] = texelFetch(Xp, xbase + ky * p.Wp4 + f);
+      [[unroll]] for (int kx = 0; kx < KW; ++kx) {
         vec4 a[TM4];
-        for (uint i = 0; i < TM4; ++i) a[i] = texelFetch(WT, wbase + int(i));
-        wbase += p.Mp4;
-        for (uint j = 0; j < TN; ++j) {
+        if (WDIRECT != 0) {
+          const int tap = (WY0 - WS * ky) * FKW + WX0 - WS * kx;
+          [[unroll]] for (uint i = 0; i < TM4; ++i)
+            [[unroll]] for (int c = 0; c < 4; ++c) a[i][c] = wv[i][(c * FKHW + tap) / 4][(c * FKHW + tap) % 4];
+        } else {
+          [[unroll]] for (uint i = 0; i < TM4; ++i) a[i] = texelFetch(WT, wbase + int(i));
+          wbase += p.Mp4;
+        }
+        [[unroll]] for (uint j = 0; j < TN; ++j) {
           const int e = S * int(j) + kx;
           const float b = row4[e / 4][e % 4];
-          for (uint i = 0; i < TM4; ++i) acc[j][i] = fma(a[i], vec4(b), acc[j][i]);
+          [[unroll]] for (uint i = 0; i < TM4; ++i) acc[j][i] = fma(a[i], vec4(b), acc[j][i]);
         }
       }
     }

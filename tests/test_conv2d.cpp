@@ -83,6 +83,10 @@ static const Case kCases[] = {
     // 7x7 at stride 1 (several row groups).
     {2, 8, 1, 6, 5, 3, 1, 1, false, true},     {1, 3, 9, 10, 4, 7, 1, 3, false, false},
     {2, 5, 1, 9, 6, 3, 2, 1, false, true},
+    // Input channels a multiple of 4: the input gradient reads the weight in place (7x7 phases,
+    // 7x7 reflection, a channel tile past C).
+    {2, 4, 16, 20, 6, 7, 2, 3, false, true},   {1, 4, 9, 10, 3, 7, 1, 3, true, false},
+    {2, 12, 7, 9, 5, 3, 1, 1, false, false},   {2, 12, 7, 9, 5, 3, 1, 1, true, false},
 };
 
 TEST_F(Conv2d, MatchesReference) {

@@ -148,7 +148,7 @@ int main(int argc, char** argv) {
     }
     std::printf("%-20s %3s %-26s %9.1f %7.1f %9.1f %7.1f %9.1f %7.1f\n", "total (x count)", "", "", tot[0],
                 totf / tot[0] / 1e6, tot[1], totf / tot[1] / 1e6, tot[2], totf / tot[2] / 1e6);
-    if (g_profile) std::printf("%s", dev.profiler().table(60).c_str());
+    if (g_profile) std::printf("%s", dev.profiler().table(1000).c_str());
     std::printf("total fwd+bwd %.1f ms, %.1f GFLOP/s\n", tot[0] + tot[1] + tot[2], 3 * totf / (tot[0] + tot[1] + tot[2]) / 1e6);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "bench_conv: %s\n", e.what());
