@@ -116,6 +116,20 @@ GemmTiles gemm_tiles(const Device& dev, int rows_out, int OW, int M, int KW) {
   // A row of at most 8 pixels is one tile of exactly its width (no aligned start to keep): the
   // 2x6 deep layers computed 8 pixels for 6 at TN = 4.
   if (!wide && OW <= 8) t.tn = uint32_t(OW);
+  // lavapipe, with the tile loops unrolled: 12-16 pixels run 1.1-1.5x faster than 8 (forward, 8x24
+  // to 32x96 layers), 4 slower still. Rows up to 16 are one exact tile; longer rows take the
+  // width of 16, 12, 8 or 4 that wastes least, weighted by that speed.
+  if (dev.info().is_cpu && !wide && OW > 8) {
+    if (OW <= 16) {
+      t.tn = uint32_t(OW);
+    } else {
+      double best = 1e30;
+      for (uint32_t tn : {16u, 12u, 8u, 4u}) {
+        const double cost = double((OW + tn - 1) / tn * tn) * (tn >= 12 ? 1.0 : tn == 8 ? 1.15 : 1.5);
+        if (cost < best) best = cost, t.tn = tn;
+      }
+    }
+  }
   t.xt = (OW + int(t.tn) - 1) / int(t.tn);
   const uint64_t need = uint64_t(rows_out) * t.xt;
   while (t.wg > 8 && t.wg / 2 >= need) t.wg /= 2;

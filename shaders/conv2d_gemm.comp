@@ -59,8 +59,8 @@ void main() {
   const int ox0 = xt * int(TN);
   const int m40 = int(gl_WorkGroupID.y * TM4);
   vec4 acc[TN][TM4];
-  for (uint j = 0; j < TN; ++j)
-    for (uint i = 0; i < TM4; ++i) acc[j][i] = vec4(0.0);
+  [[unroll]] for (uint j = 0; j < TN; ++j)
+    [[unroll]] for (uint i = 0; i < TM4; ++i) acc[j][i] = vec4(0.0);
   const int HpW4 = p.Hp * p.Wp4;
   const int r0 = int(gl_WorkGroupID.z) * p.RC, r1 = min(p.R, r0 + p.RC);
   int xbase = (n * p.R * p.Hp + oy * S + p.IY0 + r0 * p.Hp) * p.Wp4 + (ox0 * S) / 4;
@@ -101,24 +101,27 @@ void main() {
     xbase += HpW4;
     wbase += wskip;
   }
-  for (uint i = 0; i < TM4; ++i) {
-    for (int c = 0; c < 4; ++c) {
+  // Unrolled (no break) so acc stays in registers: a dynamic index would put it in scratch memory.
+  [[unroll]] for (uint i = 0; i < TM4; ++i) {
+    [[unroll]] for (int c = 0; c < 4; ++c) {
       const int m = (m40 + int(i)) * 4 + c;
-      if (m >= p.M) break;
-      const float bv = BIAS != 0 ? texelFetch(Bias, m).x : 0.0;
-      const int ybase = ((n * p.M + m) * p.YH + p.OY0 + p.OYS * oy) * p.YW + p.OX0 +
-                        int(gl_WorkGroupID.z) * p.N * p.M * p.YH * p.YW;
-      for (uint j = 0; j < TN; ++j) {
-        const int ox = ox0 + int(j);
-        if (ox >= p.OW) break;
-        if (ACCUM == 2) {
-          const int iy = p.OY0 + oy - PADO, ix = ox - PADO, H = p.YH - 2 * PADO, W = p.YW - 2 * PADO;
-          if (iy >= 0 && iy < H && ix >= 0 && ix < W) dx[((n * p.M + m) * H + iy) * W + ix] += acc[j][i][c];
-          else y[ybase + ox] = acc[j][i][c];
-        } else if (ACCUM == 1) {
-          y[ybase + p.OXS * ox] += acc[j][i][c];
-        } else {
-          y[ybase + p.OXS * ox] = acc[j][i][c] + bv;
+      if (m < p.M) {
+        const float bv = BIAS != 0 ? texelFetch(Bias, m).x : 0.0;
+        const int ybase = ((n * p.M + m) * p.YH + p.OY0 + p.OYS * oy) * p.YW + p.OX0 +
+                          int(gl_WorkGroupID.z) * p.N * p.M * p.YH * p.YW;
+        [[unroll]] for (uint j = 0; j < TN; ++j) {
+          const int ox = ox0 + int(j);
+          if (ox < p.OW) {
+            if (ACCUM == 2) {
+              const int iy = p.OY0 + oy - PADO, ix = ox - PADO, H = p.YH - 2 * PADO, W = p.YW - 2 * PADO;
+              if (iy >= 0 && iy < H && ix >= 0 && ix < W) dx[((n * p.M + m) * H + iy) * W + ix] += acc[j][i][c];
+              else y[ybase + ox] = acc[j][i][c];
+            } else if (ACCUM == 1) {
+              y[ybase + p.OXS * ox] += acc[j][i][c];
+            } else {
+              y[ybase + p.OXS * ox] = acc[j][i][c] + bv;
+            }
+          }
         }
       }
     }

@@ -87,6 +87,9 @@ static const Case kCases[] = {
     // 7x7 reflection, a channel tile past C).
     {2, 4, 16, 20, 6, 7, 2, 3, false, true},   {1, 4, 9, 10, 3, 7, 1, 3, true, false},
     {2, 12, 7, 9, 5, 3, 1, 1, false, false},   {2, 12, 7, 9, 5, 3, 1, 1, true, false},
+    // Rows over 16 pixels: tiles of 16 or 12 (lavapipe), a partial last tile, stride 2.
+    {1, 8, 5, 26, 6, 3, 1, 1, true, false},    {1, 5, 4, 36, 7, 3, 1, 1, false, true},
+    {1, 8, 6, 48, 5, 3, 2, 1, false, false},
 };
 
 TEST_F(Conv2d, MatchesReference) {
