@@ -95,8 +95,11 @@ Tensor transpose_weight(Recorder& rec, Arena* arena, const Tensor& w, const Geom
   Tensor t = temp(rec, arena, {int64_t(R) * taps * Mp}, flip ? "conv2d.w_flipped" : "conv2d.w_gemm");
   struct { int K, C, Mp4, KH, KW, ry, rx, Tx, S; } pc{g.K, g.C, Mp / 4, g.KH, g.KW, ph ? ph->ry : 0, ph ? ph->rx : 0,
                                                      ph ? ph->Tx : 0, g.S};
-  rec.dispatch("conv2d_wtrans", {texel(w), out(t)}, pc, groups_1d(rec.device(), uint64_t(R) * Mp / 4, 64),
-               {ph ? 2u : flip ? 1u : 0u, uint32_t(taps)}, {0, 4.0 * (w.numel() + t.numel()), lbl});
+  const uint64_t align = std::max<uint64_t>(16, rec.device().info().min_texel_align);
+  const bool vec = !flip && g.C % 4 == 0 && w.offset % align == 0;  // whole vec4s of 4 consecutive r
+  rec.dispatch("conv2d_wtrans", {texel(w), out(t), vec ? texel4(w) : texel(w)}, pc,
+               groups_1d(rec.device(), uint64_t(vec ? R / 4 : R) * Mp / 4, 64),
+               {ph ? 2u : flip ? 1u : 0u, uint32_t(taps), vec ? 1u : 0u}, {0, 4.0 * (w.numel() + t.numel()), lbl});
   return t;
 }
 
@@ -152,6 +155,7 @@ struct Place { int oy0, oys, ox0, oxs, yh, yw, iy0, ky0, wkh; };
 // The input gradient reading the weight [K, C, FKH, FKW] itself (WDIRECT): GEMM tap (ky, kx) is
 // source tap (wy0 - ws*ky, wx0 - ws*kx).
 struct WDirect { int fkh, fkw, wy0, wx0, ws; };
+bool texel_ok(const Device& dev, const Tensor& t);
 void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y, int N, int R, int M,
           int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t, uint32_t mode, double flops,
           const std::string& lbl, const Tensor* dx = nullptr, int pado = 0, const Place* place = nullptr, int splits = 1,
@@ -162,14 +166,16 @@ void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias,
   struct { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW, IY0, KY0, WKH, RC; } pc{
       N, R, M, OH, OW, Hp, Wp4, Mp4, t.xt, pl.oy0, pl.oys, pl.ox0, pl.oxs, pl.yh, pl.yw, pl.iy0, pl.ky0, pl.wkh, RC};
   Groups grid{ceil_div(uint64_t(N) * OH * t.xt, t.wg), ceil_div(M, t.tm), uint32_t((R + RC - 1) / RC)};
+  const Tensor& old = mode == 2 ? *dx : y;
+  const bool oldtex = mode != 0 && texel_ok(rec.device(), old);
   // Binding 4 is only written in mode 2; otherwise it is bound to the bias/weight (read-only).
   rec.dispatch("conv2d_gemm",
                {texel4(xp), texel4(wt), texel(bias ? *bias : wt), mode == 1 ? inout(y) : out(y),
-                mode == 2 ? inout(*dx) : in(bias ? *bias : wt)},
+                mode == 2 ? inout(*dx) : in(bias ? *bias : wt), texel(oldtex ? old : wt)},
                pc, grid,
                {t.wg, t.tm, t.tn, uint32_t(KH), uint32_t(KW), uint32_t(S), bias ? 1u : 0u, mode, uint32_t(pado),
                 wd ? 1u : 0u, uint32_t(wd ? wd->fkh : 1), uint32_t(wd ? wd->fkw : 1), uint32_t(wd ? wd->wy0 : 0),
-                uint32_t(wd ? wd->wx0 : 0), uint32_t(wd ? wd->ws : 1)},
+                uint32_t(wd ? wd->wx0 : 0), uint32_t(wd ? wd->ws : 1), oldtex ? 1u : 0u},
                {flops, 4.0 * (xp.numel() + wt.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
 }
 
@@ -207,6 +213,12 @@ void gemm_split(Recorder& rec, Arena* arena, const Tensor& xp, const Tensor& wt,
   rec.dispatch("conv2d_splitk_reduce", {texel(part), texel(bias ? *bias : part), mode == 1 ? inout(y) : out(y)}, pr,
                groups_1d(rec.device(), y.numel(), 256), {mode == 1 ? 1u : 0u, bias ? 1u : 0u},
                {double(part.numel()), 4.0 * (part.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
+}
+
+// Whether t can be bound as a texel buffer (the accumulating kernels then read its old values as
+// texels, not as scalarised buffer loads).
+bool texel_ok(const Device& dev, const Tensor& t) {
+  return dev.info().min_texel_align == 0 || t.offset % dev.info().min_texel_align == 0;
 }
 
 // The input-gradient GEMMs read the weight in place (no flipped transpose) when 4 input
@@ -351,7 +363,9 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
       const int BY = all ? g.H : std::min(g.H, 2 * (g.pad + 1)), BX = all ? g.W : std::min(g.W, 2 * (g.pad + 1));
       struct { int NC, H, W, pad, BY, BX, interior; } pf{g.N * g.C, g.H, g.W, g.pad, BY, BX, all ? 1 : 0};
       const uint64_t n = uint64_t(g.N) * g.C * (uint64_t(g.H) * BX + uint64_t(BY) * (g.W - BX));
-      rec.dispatch("conv2d_bwd_fold", {texel(gpad), inout(dx)}, pf, groups_1d(rec.device(), n, 256), {},
+      const bool oldtex = texel_ok(rec.device(), dx);
+      rec.dispatch("conv2d_bwd_fold", {texel(gpad), inout(dx), texel(oldtex ? dx : gpad)}, pf,
+                   groups_1d(rec.device(), n, 256), {oldtex ? 1u : 0u},
                    {0, 4.0 * 3 * n, lbl});
     }
   }
@@ -378,15 +392,19 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     splits = (rows + chunk - 1) / chunk;
     struct { int N, C, K, OH, Hp, Wp4, OW4, chunk; } pc{g.N, g.C, g.K, g.OH, Hp, Wp4, OW4, int(chunk)};
     Groups grid{ceil_div(threads, wg), uint32_t(splits), 1};
-    std::vector<uint32_t> spec{wg, tm, tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), splits == 1 ? 1u : 0u};
+    const bool oldtex = texel_ok(rec.device(), dw);
+    std::vector<uint32_t> spec{wg, tm, tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), splits == 1 ? 1u : 0u,
+                               oldtex ? 1u : 0u};
     Cost cost{flops, 4.0 * (dyp.numel() + xp.numel() + splits * w.numel()), lbl};
     if (splits == 1) {
-      rec.dispatch("conv2d_wgrad", {texel4(xp), texel4(dyp), inout(dw)}, pc, grid, spec, cost);
+      rec.dispatch("conv2d_wgrad", {texel4(xp), texel4(dyp), inout(dw), oldtex ? texel(dw) : texel(xp)}, pc, grid, spec,
+                   cost);
     } else {
       Tensor part = temp(rec, arena, {int64_t(splits), w.numel()}, "conv2d.dw_partials");
-      rec.dispatch("conv2d_wgrad", {texel4(xp), texel4(dyp), out(part)}, pc, grid, spec, cost);
+      rec.dispatch("conv2d_wgrad", {texel4(xp), texel4(dyp), out(part), texel(part)}, pc, grid, spec, cost);
       struct { uint32_t n, splits; } pr{uint32_t(w.numel()), uint32_t(splits)};
-      rec.dispatch("conv2d_bwd_reduce", {texel(part), inout(dw)}, pr, groups_1d(rec.device(), w.numel(), 256), {},
+      rec.dispatch("conv2d_bwd_reduce", {texel(part), inout(dw), texel(oldtex ? dw : part)}, pr,
+                   groups_1d(rec.device(), w.numel(), 256), {oldtex ? 1u : 0u},
                    {double(part.numel()), 4.0 * (part.numel() + 2 * w.numel()), lbl});
     }
   }

@@ -9,6 +9,9 @@
 layout(local_size_x = 256) in;
 layout(binding = 0) uniform samplerBuffer G;  // [N*C, H+2*pad, W+2*pad], border cells only
 layout(std430, binding = 1) buffer DX { float dx[]; };
+// OLDTEX=1: dx's old values read as texels (buffer loads are scalarised on lavapipe).
+layout(constant_id = 0) const uint OLDTEX = 0;
+layout(binding = 2) uniform samplerBuffer DXold;
 // interior=1 (a G holding every padded cell, from conv2d_bwd_input): BY = H, BX = W, so every
 // pixel is visited, and its own cell is added too.
 layout(push_constant) uniform P { int NC, H, W, pad, BY, BX, interior; } p;
@@ -55,5 +58,6 @@ void main() {
     if (hx1) acc += texelFetch(G, base + y2 * GW + x1).x;
     if (hx2) acc += texelFetch(G, base + y2 * GW + x2).x;
   }
-  if (p.interior != 0 || hy1 || hy2 || hx1 || hx2) dx[(nc * p.H + iy) * p.W + ix] += acc;
+  const int d = (nc * p.H + iy) * p.W + ix;
+  if (p.interior != 0 || hy1 || hy2 || hx1 || hx2) dx[d] = (OLDTEX != 0 ? texelFetch(DXold, d).x : dx[d]) + acc;
 }

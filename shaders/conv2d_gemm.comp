@@ -37,6 +37,11 @@ layout(std430, binding = 3) buffer Y { float y[]; };
 // image are added to DX [N, M, OH-2*PADO, OW-2*PADO] directly, border cells are written to Y,
 // which conv2d_bwd_fold then folds onto the pixels they mirror to (no full-grid pass).
 layout(std430, binding = 4) buffer DX { float dx[]; };
+// The old values of what is added to (Y for ACCUM=1, DX for ACCUM=2), read as texels: buffer
+// loads are scalarised on lavapipe. Each element is read, then written, by one invocation only.
+// OLDTEX=0 (a tensor not aligned for a texel view): plain read-modify-write.
+layout(constant_id = 15) const uint OLDTEX = 1;
+layout(binding = 5) uniform samplerBuffer Old;
 // ACCUM 0/1: output cell (oy, ox) of the GEMM's OH x OW grid goes to row OY0 + OYS*oy, column
 // OX0 + OXS*ox of y [N, M, YH, YW] (one phase of a strided input gradient; 0, 1, OH, OW otherwise).
 // ACCUM=2 (row subsets of the padded grid): grid row OY0 + oy, the full grid YH x YW.
@@ -114,10 +119,12 @@ void main() {
           if (ox < p.OW) {
             if (ACCUM == 2) {
               const int iy = p.OY0 + oy - PADO, ix = ox - PADO, H = p.YH - 2 * PADO, W = p.YW - 2 * PADO;
-              if (iy >= 0 && iy < H && ix >= 0 && ix < W) dx[((n * p.M + m) * H + iy) * W + ix] += acc[j][i][c];
+              const int d = ((n * p.M + m) * H + iy) * W + ix;
+              if (iy >= 0 && iy < H && ix >= 0 && ix < W) dx[d] = (OLDTEX != 0 ? texelFetch(Old, d).x : dx[d]) + acc[j][i][c];
               else y[ybase + ox] = acc[j][i][c];
             } else if (ACCUM == 1) {
-              y[ybase + p.OXS * ox] += acc[j][i][c];
+              const int d = ybase + p.OXS * ox;
+              y[d] = (OLDTEX != 0 ? texelFetch(Old, d).x : y[d]) + acc[j][i][c];
             } else {
               y[ybase + p.OXS * ox] = acc[j][i][c] + bv;
             }

@@ -19,6 +19,11 @@ layout(constant_id = 6) const uint ACCUM = 0;
 layout(binding = 0) uniform samplerBuffer Xp;   // RGBA32F view of [N, C, Hp, Wp]
 layout(binding = 1) uniform samplerBuffer DYp;  // RGBA32F view of [N, K, OH, OWp]
 layout(std430, binding = 2) buffer DW { float dw[]; };  // dw (ACCUM) or partials [splits][K*C*KH*KW]
+// ACCUM: dw's old values, read as texels (buffer loads are scalarised on lavapipe; each element is
+// read and then written by the same invocation only).
+// OLDTEX=0 (dw not aligned for a texel view): plain read-modify-write.
+layout(constant_id = 7) const uint OLDTEX = 1;
+layout(binding = 3) uniform samplerBuffer DWold;
 layout(push_constant) uniform P { int N, C, K, OH, Hp, Wp4, OW4, chunk; } p;
 
 const int NF = (3 * S + KW + 3) / 4;
@@ -65,7 +70,7 @@ void main() {
       if (ci >= p.C) break;
       for (int kx = 0; kx < KW; ++kx) {
         int idx = (co * p.C + ci) * KHW + ky * KW + kx;
-        if (ACCUM != 0) dw[idx] += acc[i][j][kx];
+        if (ACCUM != 0) dw[idx] = (OLDTEX != 0 ? texelFetch(DWold, idx).x : dw[idx]) + acc[i][j][kx];
         else dw[int(gl_WorkGroupID.y) * NW + idx] = acc[i][j][kx];
       }
     }
