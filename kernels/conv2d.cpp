@@ -384,7 +384,9 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     Tensor xp = stage(rec, arena, x, g.N * g.C, g.H, g.W, g.pad, g.reflect, Hp, Wp4, "conv2d.x_padded", lbl);
     Tensor dyp = stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, 0, false, g.OH, OW4, "conv2d.dy_rows4", lbl);
     const uint64_t threads = uint64_t((g.K + tm - 1) / tm) * g.KH * ((g.C + tn - 1) / tn);
-    const uint64_t target = rec.device().info().is_cpu ? 16384 : 65536;
+    // lavapipe: 1024 (from 16384) cut the 64-128-channel layers' weight gradient by a third: fewer partial
+    // sums to store and reduce, and 2 threads need few workgroups.
+    const uint64_t target = rec.device().info().is_cpu ? 1024 : 65536;
     uint64_t splits = std::clamp<uint64_t>((target + threads - 1) / threads, 1,
                                            std::max<uint64_t>(1, uint64_t(rows) * OW4 * 4 / 128));
     splits = std::min<uint64_t>(splits, rows);
