@@ -174,7 +174,7 @@ void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias,
                 mode == 2 ? inout(*dx) : in(bias ? *bias : wt), texel(oldtex ? old : wt)},
                pc, grid,
                {t.wg, t.tm, t.tn, uint32_t(KH), uint32_t(KW), uint32_t(S), bias ? 1u : 0u, mode, uint32_t(pado),
-                wd ? 1u : 0u, uint32_t(wd ? wd->fkh : 1), uint32_t(wd ? wd->fkw : 1), uint32_t(wd ? wd->wy0 : 0),
+                wd ? (wd->ws == 0 ? 2u : 1u) : 0u, uint32_t(wd ? wd->fkh : 1), uint32_t(wd ? wd->fkw : 1), uint32_t(wd ? wd->wy0 : 0),
                 uint32_t(wd ? wd->wx0 : 0), uint32_t(wd ? wd->ws : 1), oldtex ? 1u : 0u},
                {flops, 4.0 * (xp.numel() + wt.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
 }
@@ -206,6 +206,7 @@ void gemm_split(Recorder& rec, Arena* arena, const Tensor& xp, const Tensor& wt,
     gemm(rec, xp, wt, bias, y, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, mode, flops, lbl, nullptr, 0, nullptr, 1, wd);
     return;
   }
+  if (wd && wd->ws == 0) fail("conv2d: the in-place forward weight cannot split its reduction");
   Tensor part = temp(rec, arena, {int64_t(splits), y.numel()}, "conv2d.gemm_partials");
   gemm(rec, xp, wt, nullptr, part, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, 0, flops, lbl, nullptr, 0, nullptr, splits,
        wd);
@@ -223,7 +224,7 @@ bool texel_ok(const Device& dev, const Tensor& t) {
 
 // The input-gradient GEMMs read the weight in place (no flipped transpose) when 4 input
 // channels of one tap are 4 floats apart in whole vec4s: C a multiple of 4, w vec4-aligned.
-bool g_no_direct = false;
+bool g_no_direct = false, g_force_in_place = false;
 bool weight_direct(const Device& dev, const Tensor& w, const Geometry& g) {
   const uint64_t align = std::max<uint64_t>(16, dev.info().min_texel_align);
   return !g_no_direct && g.C % 4 == 0 && w.offset % align == 0;
@@ -232,6 +233,7 @@ bool weight_direct(const Device& dev, const Tensor& w, const Geometry& g) {
 }  // namespace
 
 void conv2d_force_split_k(int splits) { g_forced_splits = std::max(0, splits); }
+void conv2d_force_weight_in_place(bool on) { g_force_in_place = on; }
 
 Shape conv2d_output_shape(const Shape& x, const Shape& w, const Conv2dParams& p) {
   Geometry g = geometry(x, w, p);
@@ -250,9 +252,17 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
   const int Hp = g.H + 2 * g.pad;
   const int Wp4 = std::max(gemm_width4(t, g.S, g.KW), (g.W + 2 * g.pad + 3) / 4);
   Tensor xp = stage(rec, nullptr, x, g.N * g.C, g.H, g.W, g.pad, g.reflect, Hp, Wp4, "conv2d.x_padded", lbl);
-  Tensor wt = transpose_weight(rec, nullptr, w, g, false, int(ceil_div(g.K, t.tm) * t.tm), lbl);
+  // The weight read in place (WDIRECT=2, ws = 0 marks it; not with a split reduction) where the
+  // transpose would cost more than the in-place GEMM loses: few output pixels per weight. On
+  // lavapipe the transpose costs about as much as the GEMM on the 2x6 layers (P = 48: forward
+  // 10 -> 5.5 ms), breaks even at 4x12 (P = 192) and the in-place GEMM is 10-20% slower from
+  // 8x24 (P = 768) up. Forced on in tests (conv2d_force_weight_in_place).
+  const bool direct = weight_direct(rec.device(), w, g) && gemm_splits(rec.device(), t, g.N, g.OH, g.K, g.C, g.KH, g.KW) <= 1 &&
+                      (g_force_in_place || P < 512);
+  const WDirect wd{g.KH, g.KW, 0, 0, 0};
+  Tensor wt = direct ? w : transpose_weight(rec, nullptr, w, g, false, int(ceil_div(g.K, t.tm) * t.tm), lbl);
   gemm_split(rec, nullptr, xp, wt, bias.defined() ? &bias : nullptr, y, g.N, g.C, g.K, g.OH, g.OW, Hp, Wp4, g.KH, g.KW,
-             g.S, t, 0, flops, lbl);
+             g.S, t, 0, flops, lbl, direct ? &wd : nullptr);
 }
 
 void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tensor& dy, const Tensor& dx,

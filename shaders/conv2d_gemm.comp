@@ -54,7 +54,7 @@ layout(push_constant) uniform P {
 const uint TM4 = TM / 4;
 const int NF = (S * (int(TN) - 1) + KW + 3) / 4;
 const int FKHW = FKH * FKW;
-const int NWV = WDIRECT != 0 ? FKHW : 1;
+const int NWV = WDIRECT == 1 ? FKHW : 1;
 
 void main() {
   const int tiles = p.N * p.OH * p.XT;
@@ -74,10 +74,43 @@ void main() {
   // WDIRECT: the first vec4 of row quad m40+i of r (quads past M clamped: their rows are dropped).
   const int M4 = p.M / 4;
   int wq[TM4];
-  for (uint i = 0; i < TM4; ++i) wq[i] = (r0 * M4 + min(m40 + int(i), M4 - 1)) * FKHW;
-  for (int r = r0; r < r1; ++r) {
+  [[unroll]] for (uint i = 0; i < TM4; ++i) wq[i] = (r0 * M4 + min(m40 + int(i), M4 - 1)) * FKHW;
+  if (WDIRECT == 2) {
+    // Forward on the weight itself [M, R, KH, KW] (R a multiple of 4): the 4 consecutive r of
+    // one row m are 4*KH*KW consecutive floats, KH*KW aligned vec4s, so r runs in groups of 4
+    // and each row's group is fetched once (as many fetches as the transposed layout needs).
+    const int R4 = p.R / 4;
+    int wr[TM];
+    [[unroll]] for (uint i = 0; i < TM; ++i) wr[i] = (min(m40 * 4 + int(i), p.M - 1) * R4 + r0 / 4) * FKHW;
+    for (int r = r0; r < r1; r += 4) {
+      vec4 wg[TM][FKHW];
+      [[unroll]] for (uint i = 0; i < TM; ++i) {
+        [[unroll]] for (int f = 0; f < FKHW; ++f) wg[i][f] = texelFetch(WT, wr[i] + f);
+        wr[i] += FKHW;
+      }
+      [[unroll]] for (int rr = 0; rr < 4; ++rr) {
+        [[unroll]] for (int ky = 0; ky < KH; ++ky) {
+          vec4 row4[NF];
+          [[unroll]] for (int f = 0; f < NF; ++f) row4[f] = texelFetch(Xp, xbase + rr * HpW4 + ky * p.Wp4 + f);
+          [[unroll]] for (int kx = 0; kx < KW; ++kx) {
+            const int e = rr * FKHW + ky * KW + kx;
+            vec4 a[TM4];
+            [[unroll]] for (uint i = 0; i < TM4; ++i)
+              [[unroll]] for (int c = 0; c < 4; ++c) a[i][c] = wg[i * 4 + c][e / 4][e % 4];
+            [[unroll]] for (uint j = 0; j < TN; ++j) {
+              const int ex = S * int(j) + kx;
+              const float b = row4[ex / 4][ex % 4];
+              [[unroll]] for (uint i = 0; i < TM4; ++i) acc[j][i] = fma(a[i], vec4(b), acc[j][i]);
+            }
+          }
+        }
+      }
+      xbase += 4 * HpW4;
+    }
+  }
+  if (WDIRECT != 2) for (int r = r0; r < r1; ++r) {
     vec4 wv[TM4][NWV];
-    if (WDIRECT != 0) {
+    if (WDIRECT == 1) {
       [[unroll]] for (uint i = 0; i < TM4; ++i) {
         [[unroll]] for (int f = 0; f < NWV; ++f) wv[i][f] = texelFetch(WT, wq[i] + f);
         wq[i] += M4 * FKHW;
@@ -88,7 +121,7 @@ void main() {
       [[unroll]] for (int f = 0; f < NF; ++f) row4[f] = texelFetch(Xp, xbase + ky * p.Wp4 + f);
       [[unroll]] for (int kx = 0; kx < KW; ++kx) {
         vec4 a[TM4];
-        if (WDIRECT != 0) {
+        if (WDIRECT == 1) {
           const int tap = (WY0 - WS * ky) * FKW + WX0 - WS * kx;
           [[unroll]] for (uint i = 0; i < TM4; ++i)
             [[unroll]] for (int c = 0; c < 4; ++c) a[i][c] = wv[i][(c * FKHW + tap) / 4][(c * FKHW + tap) % 4];

@@ -96,6 +96,13 @@ TEST_F(Conv2d, MatchesReference) {
   for (const Case& c : kCases) check_vulkan(dev, c);
 }
 
+// The forward reading the weight in place (by default only for few output pixels), forced on.
+TEST_F(Conv2d, WeightInPlaceMatchesReference) {
+  ops::conv2d_force_weight_in_place(true);
+  for (const Case& c : kCases) check_vulkan(dev, c);
+  ops::conv2d_force_weight_in_place(false);
+}
+
 // Split-K (on by default only on GPUs): forced here, with split counts that do not divide the
 // channel counts, on odd shapes, the deep small-image shapes it is meant for, with and without
 // bias, and on the paths that keep one pass (reflection, stride 2) alongside.
