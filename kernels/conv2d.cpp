@@ -233,7 +233,7 @@ bool weight_direct(const Device& dev, const Tensor& w, const Geometry& g) {
 }  // namespace
 
 void conv2d_force_split_k(int splits) { g_forced_splits = std::max(0, splits); }
-void conv2d_force_weight_in_place(bool on) { g_force_in_place = on; }
+void conv2d_force_small_paths(bool on) { g_force_in_place = on; }
 
 Shape conv2d_output_shape(const Shape& x, const Shape& w, const Conv2dParams& p) {
   Geometry g = geometry(x, w, p);
@@ -256,7 +256,7 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
   // transpose would cost more than the in-place GEMM loses: few output pixels per weight. On
   // lavapipe the transpose costs about as much as the GEMM on the 2x6 layers (P = 48: forward
   // 10 -> 5.5 ms), breaks even at 4x12 (P = 192) and the in-place GEMM is 10-20% slower from
-  // 8x24 (P = 768) up. Forced on in tests (conv2d_force_weight_in_place).
+  // 8x24 (P = 768) up. Forced on in tests (conv2d_force_small_paths).
   const bool direct = weight_direct(rec.device(), w, g) && gemm_splits(rec.device(), t, g.N, g.OH, g.K, g.C, g.KH, g.KW) <= 1 &&
                       (g_force_in_place || P < 512);
   const WDirect wd{g.KH, g.KW, 0, 0, 0};
@@ -380,7 +380,28 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     }
   }
 
-  if (dw.defined()) {
+  const uint64_t align16 = std::max<uint64_t>(16, rec.device().info().min_texel_align);
+  const int plane = g.OH * g.OW;
+  const uint32_t ptm = 8, ptn = 2;
+  const uint64_t pthreads = uint64_t(ceil_div(g.K, ptm)) * ceil_div(g.C, ptn);
+  // Small images (output planes of up to 192 pixels, 8x24): the whole-plane weight gradient. On
+  // lavapipe (CPU time): enc.layer4 13.5 -> 6.4 ms, enc.layer3 6.0 -> 4.5, enc.layer2 5.1 -> 4.0,
+  // dec.upconv3_1 11.0 -> 9.0. Its tap loops unroll over the plane: at 768 pixels the shader took
+  // 150 s to compile and ran slower. Needs 256+ invocations (else the split kernel below).
+  if (dw.defined() && plane % 4 == 0 && plane <= 192 && g.KH * g.KW <= 9 &&
+      (pthreads >= 256 || g_force_in_place) && dy.offset % align16 == 0) {
+    expect_shape("weight gradient", dw, w.shape);
+    const int Hp = std::max(g.H + 2 * g.pad, g.S * (g.OH - 1) + g.KH);
+    const int Wp4 = std::max((g.S * (g.OW - 1) + g.KW + 3) / 4, (g.W + 2 * g.pad + 3) / 4);
+    Tensor xp = stage(rec, arena, x, g.N * g.C, g.H, g.W, g.pad, g.reflect, Hp, Wp4, "conv2d.x_padded", lbl);
+    const bool oldtex = texel_ok(rec.device(), dw);
+    struct { int N, C, K, Hp, Wp4; } pc{g.N, g.C, g.K, Hp, Wp4};
+    rec.dispatch("conv2d_wgrad_plane", {texel4(xp), texel4(dy), inout(dw), oldtex ? texel(dw) : texel(xp)}, pc,
+                 {ceil_div(pthreads, 64), 1, 1},
+                 {64u, ptm, ptn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.OH), uint32_t(g.OW), oldtex ? 1u : 0u,
+                  uint32_t(g.S)},
+                 {flops, 4.0 * (dy.numel() + xp.numel() + 2 * w.numel()), lbl});
+  } else if (dw.defined()) {
     expect_shape("weight gradient", dw, w.shape);
     // Both operands staged so they are vec4-fetchable along the pixels: x padded (as the
     // forward) and dy with its rows rounded up to 4 pixels (zeros). Each invocation holds TM

@@ -28,8 +28,9 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
 // reduction into `splits` parts (0: the per-device heuristic, which splits only on GPUs).
 void conv2d_force_split_k(int splits);
 
-// Tests: read the weight in place (no transposed copy) in every forward whose input channels
-// are a multiple of 4, not only where the heuristic picks it (few output pixels).
-void conv2d_force_weight_in_place(bool on);
+// Tests: take the small-image paths wherever they apply, not only where the heuristics pick
+// them: the forward reading the weight in place (input channels a multiple of 4) and the
+// whole-plane weight gradient (output planes of up to 192 pixels, a multiple of 4).
+void conv2d_force_small_paths(bool on);
 
 }  // namespace vkdba::ops

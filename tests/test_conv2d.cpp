@@ -96,11 +96,19 @@ TEST_F(Conv2d, MatchesReference) {
   for (const Case& c : kCases) check_vulkan(dev, c);
 }
 
-// The forward reading the weight in place (by default only for few output pixels), forced on.
-TEST_F(Conv2d, WeightInPlaceMatchesReference) {
-  ops::conv2d_force_weight_in_place(true);
+// The small-image paths (the forward reading the weight in place, the whole-plane weight
+// gradient; by default only with few output pixels and many channels), forced on.
+TEST_F(Conv2d, SmallImagePathsMatchReference) {
+  ops::conv2d_force_small_paths(true);
   for (const Case& c : kCases) check_vulkan(dev, c);
-  ops::conv2d_force_weight_in_place(false);
+  // Planes of 4 to 192 pixels, strides 1 and 2, 1x1 to 3x3, channels past the 8 x 2 tiles.
+  const Case planes[] = {
+      {2, 9, 2, 6, 13, 3, 1, 1, true, true},   {3, 5, 4, 12, 7, 3, 2, 1, false, false},
+      {1, 6, 8, 24, 9, 3, 1, 1, false, true},  {2, 7, 4, 12, 10, 1, 2, 0, false, false},
+      {2, 3, 1, 4, 5, 3, 1, 1, false, false},
+  };
+  for (const Case& c : planes) check_vulkan(dev, c);
+  ops::conv2d_force_small_paths(false);
 }
 
 // Split-K (on by default only on GPUs): forced here, with split counts that do not divide the
