@@ -381,24 +381,30 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
   }
 
   const uint64_t align16 = std::max<uint64_t>(16, rec.device().info().min_texel_align);
-  const int plane = g.OH * g.OW;
   const uint32_t ptm = 8, ptn = 2;
   const uint64_t pthreads = uint64_t(ceil_div(g.K, ptm)) * ceil_div(g.C, ptn);
   // Small images (output planes of up to 192 pixels, 8x24): the whole-plane weight gradient. On
   // lavapipe (CPU time): enc.layer4 13.5 -> 6.4 ms, enc.layer3 6.0 -> 4.5, enc.layer2 5.1 -> 4.0,
   // dec.upconv3_1 11.0 -> 9.0. Its tap loops unroll over the plane: at 768 pixels the shader took
   // 150 s to compile and ran slower. Needs 256+ invocations (else the split kernel below).
-  if (dw.defined() && plane % 4 == 0 && plane <= 192 && g.KH * g.KW <= 9 &&
-      (pthreads >= 256 || g_force_in_place) && dy.offset % align16 == 0) {
+  // Larger planes run in blocks of rows (the most rows, dividing OH, of at most 192 pixels and a
+  // multiple of 4), at least 4 rows: the 16x48 layers (enc.layer1 4.4 -> 3.4 ms, dec.upconv2_1
+  // 8.8 -> 6.9); blocks of 1-2 rows (32x96, 64x192) refetch too many input rows and were no better.
+  int brows = 0;
+  for (int r = g.OH; r >= 1 && !brows; --r)
+    if (g.OH % r == 0 && r * g.OW <= 192 && (r * g.OW) % 4 == 0) brows = r;
+  if (brows < 4 && brows != g.OH) brows = 0;
+  if (dw.defined() && brows > 0 && g.KH * g.KW <= 9 && (pthreads >= 256 || g_force_in_place) &&
+      dy.offset % align16 == 0) {
     expect_shape("weight gradient", dw, w.shape);
     const int Hp = std::max(g.H + 2 * g.pad, g.S * (g.OH - 1) + g.KH);
     const int Wp4 = std::max((g.S * (g.OW - 1) + g.KW + 3) / 4, (g.W + 2 * g.pad + 3) / 4);
     Tensor xp = stage(rec, arena, x, g.N * g.C, g.H, g.W, g.pad, g.reflect, Hp, Wp4, "conv2d.x_padded", lbl);
     const bool oldtex = texel_ok(rec.device(), dw);
-    struct { int N, C, K, Hp, Wp4; } pc{g.N, g.C, g.K, Hp, Wp4};
+    struct { int N, C, K, Hp, Wp4, OHT; } pc{g.N, g.C, g.K, Hp, Wp4, g.OH};
     rec.dispatch("conv2d_wgrad_plane", {texel4(xp), texel4(dy), inout(dw), oldtex ? texel(dw) : texel(xp)}, pc,
                  {ceil_div(pthreads, 64), 1, 1},
-                 {64u, ptm, ptn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.OH), uint32_t(g.OW), oldtex ? 1u : 0u,
+                 {64u, ptm, ptn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(brows), uint32_t(g.OW), oldtex ? 1u : 0u,
                   uint32_t(g.S)},
                  {flops, 4.0 * (dy.numel() + xp.numel() + 2 * w.numel()), lbl});
   } else if (dw.defined()) {

@@ -1,8 +1,8 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require
-// Convolution backward to the weight for small images (an output plane of OH x OW pixels, OH*OW
-// a multiple of 4): the reduction runs over whole planes, so dy is read in place
+// Convolution backward to the weight over blocks of whole output rows (OH x OW pixels, a
+// multiple of 4 and at most 192; a small image's whole plane, or OHT/OH blocks of a larger one): the reduction runs over whole planes, so dy is read in place
 // (a plane is OH*OW/4 aligned vec4s) and there is no row padding (conv2d_wgrad rounds each row
 // up to 4 pixels: 8 for 6 on the 2x6 layers). Each invocation holds TM output x TN input
 // channels x all KH*KW taps; per image it fetches the TM dy planes and, per input channel, the
@@ -15,7 +15,7 @@ layout(constant_id = 1) const uint TM = 8;
 layout(constant_id = 2) const uint TN = 2;
 layout(constant_id = 3) const int KH = 3;
 layout(constant_id = 4) const int KW = 3;
-layout(constant_id = 5) const int OH = 2;
+layout(constant_id = 5) const int OH = 2;  // rows per block: the plane runs in blocks of OH x OW
 layout(constant_id = 6) const int OW = 6;
 layout(constant_id = 7) const uint OLDTEX = 1;  // dw's old values read as texels
 layout(constant_id = 8) const int S = 1;
@@ -23,7 +23,8 @@ layout(binding = 0) uniform samplerBuffer Xp;  // RGBA32F view of [N, C, Hp, Wp]
 layout(binding = 1) uniform samplerBuffer DY;  // RGBA32F view of dy [N, K, OH, OW]
 layout(std430, binding = 2) buffer DW { float dw[]; };
 layout(binding = 3) uniform samplerBuffer DWold;
-layout(push_constant) uniform P { int N, C, K, Hp, Wp4; } p;
+// OHT: the plane's rows, a multiple of the block's OH (blocks of up to 192 pixels).
+layout(push_constant) uniform P { int N, C, K, Hp, Wp4, OHT; } p;
 
 const int PL4 = OH * OW / 4;
 const int XR = S * (OH - 1) + KH;
@@ -40,14 +41,16 @@ void main() {
   [[unroll]] for (uint i = 0; i < TM; ++i)
     [[unroll]] for (uint j = 0; j < TN; ++j)
       [[unroll]] for (int k = 0; k < KHW; ++k) acc[i][j][k] = 0.0;
-  for (int n = 0; n < p.N; ++n) {
+  const int blocks = p.OHT / OH;
+  for (int nb = 0; nb < p.N * blocks; ++nb) {
+    const int n = nb / blocks, b = nb - n * blocks;
     vec4 d[TM][PL4];
     [[unroll]] for (uint i = 0; i < TM; ++i) {
-      const int base = (n * p.K + min(co0 + int(i), p.K - 1)) * PL4;
+      const int base = ((n * p.K + min(co0 + int(i), p.K - 1)) * blocks + b) * PL4;
       [[unroll]] for (int q = 0; q < PL4; ++q) d[i][q] = texelFetch(DY, base + q);
     }
     [[unroll]] for (uint j = 0; j < TN; ++j) {
-      const int xb = (n * p.C + min(ci0 + int(j), p.C - 1)) * p.Hp * p.Wp4;
+      const int xb = ((n * p.C + min(ci0 + int(j), p.C - 1)) * p.Hp + b * OH * S) * p.Wp4;
       vec4 xr[XR][NX];
       [[unroll]] for (int r = 0; r < XR; ++r)
         [[unroll]] for (int f = 0; f < NX; ++f) xr[r][f] = texelFetch(Xp, xb + r * p.Wp4 + f);

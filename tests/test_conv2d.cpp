@@ -106,6 +106,8 @@ TEST_F(Conv2d, SmallImagePathsMatchReference) {
       {2, 9, 2, 6, 13, 3, 1, 1, true, true},   {3, 5, 4, 12, 7, 3, 2, 1, false, false},
       {1, 6, 8, 24, 9, 3, 1, 1, false, true},  {2, 7, 4, 12, 10, 1, 2, 0, false, false},
       {2, 3, 1, 4, 5, 3, 1, 1, false, false},
+      // Planes over 192 pixels in blocks of rows: 16 x 20 in blocks of 8 rows, 12 x 28 of 6.
+      {1, 5, 16, 20, 6, 3, 1, 1, true, false}, {2, 4, 24, 56, 3, 3, 2, 1, false, true},
   };
   for (const Case& c : planes) check_vulkan(dev, c);
   ops::conv2d_force_small_paths(false);
