@@ -256,9 +256,10 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
   // transpose would cost more than the in-place GEMM loses: few output pixels per weight. On
   // lavapipe the transpose costs about as much as the GEMM on the 2x6 layers (P = 48: forward
   // 10 -> 5.5 ms), breaks even at 4x12 (P = 192) and the in-place GEMM is 10-20% slower from
-  // 8x24 (P = 768) up. Forced on in tests (conv2d_force_small_paths).
+  // 8x24 (P = 768) up. lavapipe only (the 4-group weight registers are untuned on GPUs);
+  // forced on in tests (conv2d_force_small_paths).
   const bool direct = weight_direct(rec.device(), w, g) && gemm_splits(rec.device(), t, g.N, g.OH, g.K, g.C, g.KH, g.KW) <= 1 &&
-                      (g_force_in_place || P < 512);
+                      (g_force_in_place || (rec.device().info().is_cpu && P < 512));
   const WDirect wd{g.KH, g.KW, 0, 0, 0};
   Tensor wt = direct ? w : transpose_weight(rec, nullptr, w, g, false, int(ceil_div(g.K, t.tm) * t.tm), lbl);
   gemm_split(rec, nullptr, xp, wt, bias.defined() ? &bias : nullptr, y, g.N, g.C, g.K, g.OH, g.OW, Hp, Wp4, g.KH, g.KW,
@@ -394,7 +395,9 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
   for (int r = g.OH; r >= 1 && !brows; --r)
     if (g.OH % r == 0 && r * g.OW <= 192 && (r * g.OW) % 4 == 0) brows = r;
   if (brows < 4 && brows != g.OH) brows = 0;
-  if (dw.defined() && brows > 0 && g.KH * g.KW <= 9 && (pthreads >= 256 || g_force_in_place) &&
+  // Chosen on lavapipe only (its register-heavy tiles are untuned on GPUs); tests force it anywhere.
+  if (dw.defined() && brows > 0 && g.KH * g.KW <= 9 &&
+      ((rec.device().info().is_cpu && pthreads >= 256) || g_force_in_place) &&
       dy.offset % align16 == 0) {
     expect_shape("weight gradient", dw, w.shape);
     const int Hp = std::max(g.H + 2 * g.pad, g.S * (g.OH - 1) + g.KH);
