@@ -95,8 +95,11 @@ Tensor transpose_weight(Recorder& rec, Arena* arena, const Tensor& w, const Geom
   Tensor t = temp(rec, arena, {int64_t(R) * taps * Mp}, flip ? "conv2d.w_flipped" : "conv2d.w_gemm");
   struct { int K, C, Mp4, KH, KW, ry, rx, Tx, S; } pc{g.K, g.C, Mp / 4, g.KH, g.KW, ph ? ph->ry : 0, ph ? ph->rx : 0,
                                                      ph ? ph->Tx : 0, g.S};
-  rec.dispatch("conv2d_wtrans", {texel(w), out(t)}, pc, groups_1d(rec.device(), uint64_t(R) * Mp / 4, 64),
-               {ph ? 2u : flip ? 1u : 0u, uint32_t(taps)}, {0, 4.0 * (w.numel() + t.numel()), lbl});
+  const uint64_t align = std::max<uint64_t>(16, rec.device().info().min_texel_align);
+  const bool vec = !flip && g.C % 4 == 0 && w.offset % align == 0;  // whole vec4s of 4 consecutive r
+  rec.dispatch("conv2d_wtrans", {texel(w), out(t), vec ? texel4(w) : texel(w)}, pc,
+               groups_1d(rec.device(), uint64_t(vec ? R / 4 : R) * Mp / 4, 64),
+               {ph ? 2u : flip ? 1u : 0u, uint32_t(taps), vec ? 1u : 0u}, {0, 4.0 * (w.numel() + t.numel()), lbl});
   return t;
 }
 
@@ -116,6 +119,20 @@ GemmTiles gemm_tiles(const Device& dev, int rows_out, int OW, int M, int KW) {
   // A row of at most 8 pixels is one tile of exactly its width (no aligned start to keep): the
   // 2x6 deep layers computed 8 pixels for 6 at TN = 4.
   if (!wide && OW <= 8) t.tn = uint32_t(OW);
+  // lavapipe, with the tile loops unrolled: 12-16 pixels run 1.1-1.5x faster than 8 (forward, 8x24
+  // to 32x96 layers), 4 slower still. Rows up to 16 are one exact tile; longer rows take the
+  // width of 16, 12, 8 or 4 that wastes least, weighted by that speed.
+  if (dev.info().is_cpu && !wide && OW > 8) {
+    if (OW <= 16) {
+      t.tn = uint32_t(OW);
+    } else {
+      double best = 1e30;
+      for (uint32_t tn : {16u, 12u, 8u, 4u}) {
+        const double cost = double((OW + tn - 1) / tn * tn) * (tn >= 12 ? 1.0 : tn == 8 ? 1.15 : 1.5);
+        if (cost < best) best = cost, t.tn = tn;
+      }
+    }
+  }
   t.xt = (OW + int(t.tn) - 1) / int(t.tn);
   const uint64_t need = uint64_t(rows_out) * t.xt;
   while (t.wg > 8 && t.wg / 2 >= need) t.wg /= 2;
@@ -135,20 +152,30 @@ int gemm_width4(const GemmTiles& t, int S, int KW) {
 // rows OY0.. of the YH x YW padded grid), and which input rows / kernel rows it reads (IY0, KY0
 // of WKH rows; KH is then the number of kernel rows run).
 struct Place { int oy0, oys, ox0, oxs, yh, yw, iy0, ky0, wkh; };
+// The input gradient reading the weight [K, C, FKH, FKW] itself (WDIRECT): GEMM tap (ky, kx) is
+// source tap (wy0 - ws*ky, wx0 - ws*kx).
+struct WDirect { int fkh, fkw, wy0, wx0, ws; };
+bool texel_ok(const Device& dev, const Tensor& t);
 void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y, int N, int R, int M,
           int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t, uint32_t mode, double flops,
-          const std::string& lbl, const Tensor* dx = nullptr, int pado = 0, const Place* place = nullptr, int splits = 1) {
+          const std::string& lbl, const Tensor* dx = nullptr, int pado = 0, const Place* place = nullptr, int splits = 1,
+          const WDirect* wd = nullptr) {
   const int Mp4 = int(ceil_div(M, t.tm) * t.tm / 4);  // the weight's rows, padded to whole tiles
   const Place pl = place ? *place : Place{0, 1, 0, 1, OH, OW, 0, 0, KH};
   const int RC = (R + splits - 1) / splits;  // input channels per split (workgroup z)
   struct { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW, IY0, KY0, WKH, RC; } pc{
       N, R, M, OH, OW, Hp, Wp4, Mp4, t.xt, pl.oy0, pl.oys, pl.ox0, pl.oxs, pl.yh, pl.yw, pl.iy0, pl.ky0, pl.wkh, RC};
   Groups grid{ceil_div(uint64_t(N) * OH * t.xt, t.wg), ceil_div(M, t.tm), uint32_t((R + RC - 1) / RC)};
+  const Tensor& old = mode == 2 ? *dx : y;
+  const bool oldtex = mode != 0 && texel_ok(rec.device(), old);
   // Binding 4 is only written in mode 2; otherwise it is bound to the bias/weight (read-only).
   rec.dispatch("conv2d_gemm",
                {texel4(xp), texel4(wt), texel(bias ? *bias : wt), mode == 1 ? inout(y) : out(y),
-                mode == 2 ? inout(*dx) : in(bias ? *bias : wt)},
-               pc, grid, {t.wg, t.tm, t.tn, uint32_t(KH), uint32_t(KW), uint32_t(S), bias ? 1u : 0u, mode, uint32_t(pado)},
+                mode == 2 ? inout(*dx) : in(bias ? *bias : wt), texel(oldtex ? old : wt)},
+               pc, grid,
+               {t.wg, t.tm, t.tn, uint32_t(KH), uint32_t(KW), uint32_t(S), bias ? 1u : 0u, mode, uint32_t(pado),
+                wd ? (wd->ws == 0 ? 2u : 1u) : 0u, uint32_t(wd ? wd->fkh : 1), uint32_t(wd ? wd->fkw : 1), uint32_t(wd ? wd->wy0 : 0),
+                uint32_t(wd ? wd->wx0 : 0), uint32_t(wd ? wd->ws : 1), oldtex ? 1u : 0u},
                {flops, 4.0 * (xp.numel() + wt.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
 }
 
@@ -172,24 +199,41 @@ int gemm_splits(const Device& dev, const GemmTiles& t, int N, int OH, int M, int
 // gemm_splits() asks for it.
 void gemm_split(Recorder& rec, Arena* arena, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y,
                 int N, int R, int M, int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t,
-                uint32_t mode, double flops, const std::string& lbl) {
+                uint32_t mode, double flops, const std::string& lbl, const WDirect* wd = nullptr) {
   int splits = gemm_splits(rec.device(), t, N, OH, M, R, KH, KW);
   if (splits > 1) splits = (R + (R + splits - 1) / splits - 1) / ((R + splits - 1) / splits);  // no empty split
   if (splits <= 1) {
-    gemm(rec, xp, wt, bias, y, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, mode, flops, lbl);
+    gemm(rec, xp, wt, bias, y, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, mode, flops, lbl, nullptr, 0, nullptr, 1, wd);
     return;
   }
+  if (wd && wd->ws == 0) fail("conv2d: the in-place forward weight cannot split its reduction");
   Tensor part = temp(rec, arena, {int64_t(splits), y.numel()}, "conv2d.gemm_partials");
-  gemm(rec, xp, wt, nullptr, part, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, 0, flops, lbl, nullptr, 0, nullptr, splits);
+  gemm(rec, xp, wt, nullptr, part, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, 0, flops, lbl, nullptr, 0, nullptr, splits,
+       wd);
   struct { uint32_t n, splits, plane, M; } pr{uint32_t(y.numel()), uint32_t(splits), uint32_t(OH * OW), uint32_t(M)};
   rec.dispatch("conv2d_splitk_reduce", {texel(part), texel(bias ? *bias : part), mode == 1 ? inout(y) : out(y)}, pr,
                groups_1d(rec.device(), y.numel(), 256), {mode == 1 ? 1u : 0u, bias ? 1u : 0u},
                {double(part.numel()), 4.0 * (part.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
 }
 
+// Whether t can be bound as a texel buffer (the accumulating kernels then read its old values as
+// texels, not as scalarised buffer loads).
+bool texel_ok(const Device& dev, const Tensor& t) {
+  return dev.info().min_texel_align == 0 || t.offset % dev.info().min_texel_align == 0;
+}
+
+// The input-gradient GEMMs read the weight in place (no flipped transpose) when 4 input
+// channels of one tap are 4 floats apart in whole vec4s: C a multiple of 4, w vec4-aligned.
+bool g_no_direct = false, g_force_in_place = false;
+bool weight_direct(const Device& dev, const Tensor& w, const Geometry& g) {
+  const uint64_t align = std::max<uint64_t>(16, dev.info().min_texel_align);
+  return !g_no_direct && g.C % 4 == 0 && w.offset % align == 0;
+}
+
 }  // namespace
 
 void conv2d_force_split_k(int splits) { g_forced_splits = std::max(0, splits); }
+void conv2d_force_small_paths(bool on) { g_force_in_place = on; }
 
 Shape conv2d_output_shape(const Shape& x, const Shape& w, const Conv2dParams& p) {
   Geometry g = geometry(x, w, p);
@@ -208,9 +252,18 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
   const int Hp = g.H + 2 * g.pad;
   const int Wp4 = std::max(gemm_width4(t, g.S, g.KW), (g.W + 2 * g.pad + 3) / 4);
   Tensor xp = stage(rec, nullptr, x, g.N * g.C, g.H, g.W, g.pad, g.reflect, Hp, Wp4, "conv2d.x_padded", lbl);
-  Tensor wt = transpose_weight(rec, nullptr, w, g, false, int(ceil_div(g.K, t.tm) * t.tm), lbl);
+  // The weight read in place (WDIRECT=2, ws = 0 marks it; not with a split reduction) where the
+  // transpose would cost more than the in-place GEMM loses: few output pixels per weight. On
+  // lavapipe the transpose costs about as much as the GEMM on the 2x6 layers (P = 48: forward
+  // 10 -> 5.5 ms), breaks even at 4x12 (P = 192) and the in-place GEMM is 10-20% slower from
+  // 8x24 (P = 768) up. lavapipe only (the 4-group weight registers are untuned on GPUs);
+  // forced on in tests (conv2d_force_small_paths).
+  const bool direct = weight_direct(rec.device(), w, g) && gemm_splits(rec.device(), t, g.N, g.OH, g.K, g.C, g.KH, g.KW) <= 1 &&
+                      (g_force_in_place || (rec.device().info().is_cpu && P < 512));
+  const WDirect wd{g.KH, g.KW, 0, 0, 0};
+  Tensor wt = direct ? w : transpose_weight(rec, nullptr, w, g, false, int(ceil_div(g.K, t.tm) * t.tm), lbl);
   gemm_split(rec, nullptr, xp, wt, bias.defined() ? &bias : nullptr, y, g.N, g.C, g.K, g.OH, g.OW, Hp, Wp4, g.KH, g.KW,
-             g.S, t, 0, flops, lbl);
+             g.S, t, 0, flops, lbl, direct ? &wd : nullptr);
 }
 
 void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tensor& dy, const Tensor& dx,
@@ -231,6 +284,7 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     // coordinate is (ry, rx) mod S) is a stride-1 convolution of dy with a Ty x Tx sub-kernel,
     // run through the same GEMM (4 dispatches for S = 2) instead of the scalar-fetch gather.
     const bool phase_path = g.S > 1 && !g.reflect && g.S <= 2;
+    const bool direct = weight_direct(rec.device(), w, g);
     if (phase_path) {
       struct Ph { Phase ph; int iy0, ix0, Ha, Wa, pady, padx; GemmTiles t; int Ws4; };
       std::vector<Ph> phs;
@@ -263,11 +317,12 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
                              same ? Ws4 : q.Ws4, "conv2d.dy_phase", lbl, q.padx);
         if (same) shared = dyp;
         const int hs = same ? Hs : q.Ha + q.ph.Ty - 1, ws4 = same ? Ws4 : q.Ws4;
-        Tensor wt = transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, q.t.tm) * q.t.tm), lbl, &q.ph);
+        const WDirect wd{g.KH, g.KW, q.ph.ry + g.S * (q.ph.Ty - 1), q.ph.rx + g.S * (q.ph.Tx - 1), g.S};
+        Tensor wt = direct ? w : transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, q.t.tm) * q.t.tm), lbl, &q.ph);
         const Place pl{q.iy0, g.S, q.ix0, g.S, g.H, g.W, 0, 0, q.ph.Ty};
         const double f = 2.0 * g.N * q.Ha * q.Wa * g.C * g.K * q.ph.Ty * q.ph.Tx;
         gemm(rec, dyp, wt, nullptr, dx, g.N, g.K, g.C, q.Ha, q.Wa, hs, ws4, q.ph.Ty, q.ph.Tx, 1, q.t, 1, f, lbl, nullptr, 0,
-             &pl);
+             &pl, 1, direct ? &wd : nullptr);
       }
     } else if (gemm_path) {
       // Stride 1: the input gradient (over the padded grid for reflection) is the convolution of
@@ -278,7 +333,10 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
       const int Hp = g.OH + 2 * dpad;
       const int Wp4 = std::max(gemm_width4(t, 1, g.KW), (g.OW + 2 * dpad + 3) / 4);
       Tensor dyp = stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, dpad, false, Hp, Wp4, "conv2d.dy_padded", lbl);
-      Tensor wt = transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, t.tm) * t.tm), lbl);
+      Tensor wt = direct ? w : transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, t.tm) * t.tm), lbl);
+      // Kernel rows KY0.. of the flipped kernel: source rows KH-1-KY0 downwards.
+      const WDirect wd0{g.KH, g.KW, g.KH - 1, g.KW - 1, 1}, wd2{g.KH, g.KW, 0, g.KW - 1, 1};
+      const WDirect* d0 = direct ? &wd0 : nullptr;
       if (g.reflect && g.pad == 1 && g.KH == 3) {
         // The padded grid's outer rows read only the one kernel row that meets dy (the rest is
         // its zero padding): run them with that row alone, the image rows with all three.
@@ -286,14 +344,16 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
         const GemmTiles t1 = gemm_tiles(rec.device(), g.N, GW, g.C, g.KW);  // same tile, narrower group
         const Place mid{1, 1, 0, 1, GH, GW, 1, 0, 3}, top{0, 1, 0, 1, GH, GW, 2, 2, 3},
             bot{GH - 1, 1, 0, 1, GH, GW, GH - 1, 0, 3};
-        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, g.H, GW, Hp, Wp4, 3, g.KW, 1, t, 2, flops, lbl, &dx, 1, &mid);
-        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &top);
-        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &bot);
+        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, g.H, GW, Hp, Wp4, 3, g.KW, 1, t, 2, flops, lbl, &dx, 1, &mid, 1, d0);
+        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &top, 1,
+             direct ? &wd2 : nullptr);
+        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &bot, 1, d0);
       } else {
         if (g.reflect)
-          gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 2, flops, lbl, &dx, g.pad);
+          gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 2, flops, lbl, &dx, g.pad,
+               nullptr, 1, d0);
         else
-          gemm_split(rec, arena, dyp, wt, nullptr, dx, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 1, flops, lbl);
+          gemm_split(rec, arena, dyp, wt, nullptr, dx, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 1, flops, lbl, d0);
       }
     } else {
       // The largest phase has ceil(G/S) rows and columns.
@@ -314,12 +374,43 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
       const int BY = all ? g.H : std::min(g.H, 2 * (g.pad + 1)), BX = all ? g.W : std::min(g.W, 2 * (g.pad + 1));
       struct { int NC, H, W, pad, BY, BX, interior; } pf{g.N * g.C, g.H, g.W, g.pad, BY, BX, all ? 1 : 0};
       const uint64_t n = uint64_t(g.N) * g.C * (uint64_t(g.H) * BX + uint64_t(BY) * (g.W - BX));
-      rec.dispatch("conv2d_bwd_fold", {texel(gpad), inout(dx)}, pf, groups_1d(rec.device(), n, 256), {},
+      const bool oldtex = texel_ok(rec.device(), dx);
+      rec.dispatch("conv2d_bwd_fold", {texel(gpad), inout(dx), texel(oldtex ? dx : gpad)}, pf,
+                   groups_1d(rec.device(), n, 256), {oldtex ? 1u : 0u},
                    {0, 4.0 * 3 * n, lbl});
     }
   }
 
-  if (dw.defined()) {
+  const uint64_t align16 = std::max<uint64_t>(16, rec.device().info().min_texel_align);
+  const uint32_t ptm = 8, ptn = 2;
+  const uint64_t pthreads = uint64_t(ceil_div(g.K, ptm)) * ceil_div(g.C, ptn);
+  // Small images (output planes of up to 192 pixels, 8x24): the whole-plane weight gradient. On
+  // lavapipe (CPU time): enc.layer4 13.5 -> 6.4 ms, enc.layer3 6.0 -> 4.5, enc.layer2 5.1 -> 4.0,
+  // dec.upconv3_1 11.0 -> 9.0. Its tap loops unroll over the plane: at 768 pixels the shader took
+  // 150 s to compile and ran slower. Needs 256+ invocations (else the split kernel below).
+  // Larger planes run in blocks of rows (the most rows, dividing OH, of at most 192 pixels and a
+  // multiple of 4), at least 4 rows: the 16x48 layers (enc.layer1 4.4 -> 3.4 ms, dec.upconv2_1
+  // 8.8 -> 6.9); blocks of 1-2 rows (32x96, 64x192) refetch too many input rows and were no better.
+  int brows = 0;
+  for (int r = g.OH; r >= 1 && !brows; --r)
+    if (g.OH % r == 0 && r * g.OW <= 192 && (r * g.OW) % 4 == 0) brows = r;
+  if (brows < 4 && brows != g.OH) brows = 0;
+  // Chosen on lavapipe only (its register-heavy tiles are untuned on GPUs); tests force it anywhere.
+  if (dw.defined() && brows > 0 && g.KH * g.KW <= 9 &&
+      ((rec.device().info().is_cpu && pthreads >= 256) || g_force_in_place) &&
+      dy.offset % align16 == 0) {
+    expect_shape("weight gradient", dw, w.shape);
+    const int Hp = std::max(g.H + 2 * g.pad, g.S * (g.OH - 1) + g.KH);
+    const int Wp4 = std::max((g.S * (g.OW - 1) + g.KW + 3) / 4, (g.W + 2 * g.pad + 3) / 4);
+    Tensor xp = stage(rec, arena, x, g.N * g.C, g.H, g.W, g.pad, g.reflect, Hp, Wp4, "conv2d.x_padded", lbl);
+    const bool oldtex = texel_ok(rec.device(), dw);
+    struct { int N, C, K, Hp, Wp4, OHT; } pc{g.N, g.C, g.K, Hp, Wp4, g.OH};
+    rec.dispatch("conv2d_wgrad_plane", {texel4(xp), texel4(dy), inout(dw), oldtex ? texel(dw) : texel(xp)}, pc,
+                 {ceil_div(pthreads, 64), 1, 1},
+                 {64u, ptm, ptn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(brows), uint32_t(g.OW), oldtex ? 1u : 0u,
+                  uint32_t(g.S)},
+                 {flops, 4.0 * (dy.numel() + xp.numel() + 2 * w.numel()), lbl});
+  } else if (dw.defined()) {
     expect_shape("weight gradient", dw, w.shape);
     // Both operands staged so they are vec4-fetchable along the pixels: x padded (as the
     // forward) and dy with its rows rounded up to 4 pixels (zeros). Each invocation holds TM
@@ -333,7 +424,9 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     Tensor xp = stage(rec, arena, x, g.N * g.C, g.H, g.W, g.pad, g.reflect, Hp, Wp4, "conv2d.x_padded", lbl);
     Tensor dyp = stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, 0, false, g.OH, OW4, "conv2d.dy_rows4", lbl);
     const uint64_t threads = uint64_t((g.K + tm - 1) / tm) * g.KH * ((g.C + tn - 1) / tn);
-    const uint64_t target = rec.device().info().is_cpu ? 16384 : 65536;
+    // lavapipe: 1024 (from 16384) cut the 64-128-channel layers' weight gradient by a third: fewer partial
+    // sums to store and reduce, and 2 threads need few workgroups.
+    const uint64_t target = rec.device().info().is_cpu ? 1024 : 65536;
     uint64_t splits = std::clamp<uint64_t>((target + threads - 1) / threads, 1,
                                            std::max<uint64_t>(1, uint64_t(rows) * OW4 * 4 / 128));
     splits = std::min<uint64_t>(splits, rows);
@@ -341,15 +434,19 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     splits = (rows + chunk - 1) / chunk;
     struct { int N, C, K, OH, Hp, Wp4, OW4, chunk; } pc{g.N, g.C, g.K, g.OH, Hp, Wp4, OW4, int(chunk)};
     Groups grid{ceil_div(threads, wg), uint32_t(splits), 1};
-    std::vector<uint32_t> spec{wg, tm, tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), splits == 1 ? 1u : 0u};
+    const bool oldtex = texel_ok(rec.device(), dw);
+    std::vector<uint32_t> spec{wg, tm, tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), splits == 1 ? 1u : 0u,
+                               oldtex ? 1u : 0u};
     Cost cost{flops, 4.0 * (dyp.numel() + xp.numel() + splits * w.numel()), lbl};
     if (splits == 1) {
-      rec.dispatch("conv2d_wgrad", {texel4(xp), texel4(dyp), inout(dw)}, pc, grid, spec, cost);
+      rec.dispatch("conv2d_wgrad", {texel4(xp), texel4(dyp), inout(dw), oldtex ? texel(dw) : texel(xp)}, pc, grid, spec,
+                   cost);
     } else {
       Tensor part = temp(rec, arena, {int64_t(splits), w.numel()}, "conv2d.dw_partials");
-      rec.dispatch("conv2d_wgrad", {texel4(xp), texel4(dyp), out(part)}, pc, grid, spec, cost);
+      rec.dispatch("conv2d_wgrad", {texel4(xp), texel4(dyp), out(part), texel(part)}, pc, grid, spec, cost);
       struct { uint32_t n, splits; } pr{uint32_t(w.numel()), uint32_t(splits)};
-      rec.dispatch("conv2d_bwd_reduce", {texel(part), inout(dw)}, pr, groups_1d(rec.device(), w.numel(), 256), {},
+      rec.dispatch("conv2d_bwd_reduce", {texel(part), inout(dw), texel(oldtex ? dw : part)}, pr,
+                   groups_1d(rec.device(), w.numel(), 256), {oldtex ? 1u : 0u},
                    {double(part.numel()), 4.0 * (part.numel() + 2 * w.numel()), lbl});
     }
   }

@@ -28,4 +28,9 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
 // reduction into `splits` parts (0: the per-device heuristic, which splits only on GPUs).
 void conv2d_force_split_k(int splits);
 
+// Tests: take the small-image paths wherever they apply, not only where the heuristics pick
+// them: the forward reading the weight in place (input channels a multiple of 4) and the
+// whole-plane weight gradient (output planes of up to 192 pixels, a multiple of 4).
+void conv2d_force_small_paths(bool on);
+
 }  // namespace vkdba::ops

@@ -83,10 +83,34 @@ static const Case kCases[] = {
     // 7x7 at stride 1 (several row groups).
     {2, 8, 1, 6, 5, 3, 1, 1, false, true},     {1, 3, 9, 10, 4, 7, 1, 3, false, false},
     {2, 5, 1, 9, 6, 3, 2, 1, false, true},
+    // Input channels a multiple of 4: the input gradient reads the weight in place (7x7 phases,
+    // 7x7 reflection, a channel tile past C).
+    {2, 4, 16, 20, 6, 7, 2, 3, false, true},   {1, 4, 9, 10, 3, 7, 1, 3, true, false},
+    {2, 12, 7, 9, 5, 3, 1, 1, false, false},   {2, 12, 7, 9, 5, 3, 1, 1, true, false},
+    // Rows over 16 pixels: tiles of 16 or 12 (lavapipe), a partial last tile, stride 2.
+    {1, 8, 5, 26, 6, 3, 1, 1, true, false},    {1, 5, 4, 36, 7, 3, 1, 1, false, true},
+    {1, 8, 6, 48, 5, 3, 2, 1, false, false},
 };
 
 TEST_F(Conv2d, MatchesReference) {
   for (const Case& c : kCases) check_vulkan(dev, c);
+}
+
+// The small-image paths (the forward reading the weight in place, the whole-plane weight
+// gradient; by default only with few output pixels and many channels), forced on.
+TEST_F(Conv2d, SmallImagePathsMatchReference) {
+  ops::conv2d_force_small_paths(true);
+  for (const Case& c : kCases) check_vulkan(dev, c);
+  // Planes of 4 to 192 pixels, strides 1 and 2, 1x1 to 3x3, channels past the 8 x 2 tiles.
+  const Case planes[] = {
+      {2, 9, 2, 6, 13, 3, 1, 1, true, true},   {3, 5, 4, 12, 7, 3, 2, 1, false, false},
+      {1, 6, 8, 24, 9, 3, 1, 1, false, true},  {2, 7, 4, 12, 10, 1, 2, 0, false, false},
+      {2, 3, 1, 4, 5, 3, 1, 1, false, false},
+      // Planes over 192 pixels in blocks of rows: 16 x 20 in blocks of 8 rows, 12 x 28 of 6.
+      {1, 5, 16, 20, 6, 3, 1, 1, true, false}, {2, 4, 24, 56, 3, 3, 2, 1, false, true},
+  };
+  for (const Case& c : planes) check_vulkan(dev, c);
+  ops::conv2d_force_small_paths(false);
 }
 
 // Split-K (on by default only on GPUs): forced here, with split counts that do not divide the
