@@ -13,9 +13,11 @@ struct SmoothPush {
   float weight;
 };
 
-SmoothPush check(const char* op, const Tensor& disp, const Tensor& img) {
+SmoothPush check(const char* op, const Tensor& disp, const Tensor& img, int order) {
+  if (order != 1 && order != 2) fail(op, ": order must be 1 or 2, not ", order);
   if (disp.rank() != 4 || disp.dim(1) != 1) fail(op, ": disparity ", disp.describe(), " must be [B,1,h,w]");
-  if (disp.dim(2) < 2 || disp.dim(3) < 2) fail(op, ": disparity ", disp.describe(), " must be at least 2x2");
+  if (disp.dim(2) < order + 1 || disp.dim(3) < order + 1)
+    fail(op, ": disparity ", disp.describe(), " must be at least ", order + 1, "x", order + 1, " for order ", order);
   if (img.rank() != 4 || img.dim(0) != disp.dim(0) || img.dim(2) != disp.dim(2) || img.dim(3) != disp.dim(3))
     fail(op, ": image ", img.describe(), " does not match disparity ", disp.describe());
   const int64_t HW = disp.dim(2) * disp.dim(3);
@@ -30,8 +32,8 @@ void ensure(Recorder& rec, Tensor& slot, const Shape& shape, const std::string& 
 }  // namespace
 
 void smoothness_forward(Recorder& rec, const Tensor& disp, const Tensor& img, float weight, const Tensor& out,
-                        bool accumulate, SmoothnessState& st) {
-  SmoothPush p = check("smoothness_forward", disp, img);
+                        bool accumulate, SmoothnessState& st, int order) {
+  SmoothPush p = check("smoothness_forward", disp, img, order);
   p.weight = weight;
   if (out.numel() < 1) fail("smoothness_forward: output ", out.describe(), " is empty");
   ensure(rec, st.msum, {p.B, p.G1}, "smoothness.msum");
@@ -41,15 +43,16 @@ void smoothness_forward(Recorder& rec, const Tensor& disp, const Tensor& img, fl
   const std::string label = shape_text(img.shape);
   rec.dispatch("smooth_stats", {texel(disp), texel(img), vkdba::out(st.msum)}, p, {p.G1, p.B, 1}, {},
                {n, 4 * n, label});
-  rec.dispatch("smooth", {texel(disp), texel(img), in(st.msum), vkdba::out(st.partials)}, p, {p.G2, p.B, 1}, {},
+  rec.dispatch("smooth", {texel(disp), texel(img), in(st.msum), vkdba::out(st.partials)}, p, {p.G2, p.B, 1},
+               {uint32_t(order)},
                {n * (12.0 + 8 * p.C), n * (8.0 + 8 * p.C), label});
-  const float dx = float(p.B) * p.h * (p.w - 1), dy = float(p.B) * (p.h - 1) * p.w;
+  const float dx = float(p.B) * p.h * (p.w - order), dy = float(p.B) * (p.h - order) * p.w;
   loss_finalize(rec, st.partials, int64_t(p.B) * p.G2, 2, 2, {dx, dy}, weight, accumulate, st.sums, out);
 }
 
 void smoothness_backward(Recorder& rec, const Tensor& disp, const Tensor& img, float weight,
-                         const SmoothnessState& st, const Tensor& gdisp, Arena* arena) {
-  SmoothPush p = check("smoothness_backward", disp, img);
+                         const SmoothnessState& st, const Tensor& gdisp, Arena* arena, int order) {
+  SmoothPush p = check("smoothness_backward", disp, img, order);
   p.weight = weight;
   if (gdisp.shape != disp.shape) fail("smoothness_backward: gradient ", gdisp.describe(), " should be ", shape_text(disp.shape));
   if (!st.msum.defined() || st.msum.shape != Shape{p.B, p.G1}) fail("smoothness_backward: state is not from a forward of this shape");
@@ -57,9 +60,11 @@ void smoothness_backward(Recorder& rec, const Tensor& disp, const Tensor& img, f
                       : make_tensor(rec.device(), {p.B, p.G1}, "smoothness.bwd_partials");
   const double n = double(p.B) * p.h * p.w;
   const std::string label = shape_text(img.shape);
-  rec.dispatch("smooth_bwd1", {texel(disp), texel(img), in(st.msum), vkdba::out(part)}, p, {p.G1, p.B, 1}, {},
+  rec.dispatch("smooth_bwd1", {texel(disp), texel(img), in(st.msum), vkdba::out(part)}, p, {p.G1, p.B, 1},
+               {uint32_t(order)},
                {n * (30.0 + 16 * p.C), n * (20.0 + 16 * p.C), label});
-  rec.dispatch("smooth_bwd2", {texel(disp), texel(img), in(st.msum), in(part), inout(gdisp)}, p, {p.G2, p.B, 1}, {},
+  rec.dispatch("smooth_bwd2", {texel(disp), texel(img), in(st.msum), in(part), inout(gdisp)}, p, {p.G2, p.B, 1},
+               {uint32_t(order)},
                {n * (30.0 + 16 * p.C), n * (28.0 + 16 * p.C), label});
 }
 

@@ -3,6 +3,8 @@
 //   n = disp / (mean(disp) + 1e-7) per image;
 //   L = mean |dn/dx| exp(-mean_c |dI/dx|) + mean |dn/dy| exp(-mean_c |dI/dy|)
 // (forward differences), scaled by a per-scale weight. Reduced on the device.
+// order 2: second differences, |n(q-1) - 2n(q) + n(q+1)| exp(-mean_c |I(q+1) - I(q-1)| / 2) per
+// direction, means over the interior (zero for a disparity linear in x or y, e.g. a ground plane).
 #include "host/runtime/runtime.h"
 
 namespace vkdba::ops {
@@ -16,12 +18,12 @@ struct SmoothnessState {
   Tensor sums;     // [4]
 };
 
-// disp [B,1,h,w] with h, w >= 2; img [B,C,h,w] (the colour image at the same scale).
+// disp [B,1,h,w] with h, w >= order + 1; img [B,C,h,w] (the colour image at the same scale).
 // out[0] = weight * L (or += with accumulate).
 void smoothness_forward(Recorder& rec, const Tensor& disp, const Tensor& img, float weight, const Tensor& out,
-                        bool accumulate, SmoothnessState& state);
+                        bool accumulate, SmoothnessState& state, int order = 1);
 // gdisp += dL/ddisp (dTotal/dout = 1; the weight is applied here too).
 void smoothness_backward(Recorder& rec, const Tensor& disp, const Tensor& img, float weight,
-                         const SmoothnessState& state, const Tensor& gdisp, Arena* arena = nullptr);
+                         const SmoothnessState& state, const Tensor& gdisp, Arena* arena = nullptr, int order = 1);
 
 }  // namespace vkdba::ops

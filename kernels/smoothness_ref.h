@@ -5,9 +5,9 @@
 namespace vkdba::ref {
 
 double smoothness(const std::vector<double>& disp, const std::vector<double>& img, int B, int C, int h, int w,
-                  double weight);
+                  double weight, int order = 1);
 // gdisp += dL/ddisp.
 void smoothness_backward(const std::vector<double>& disp, const std::vector<double>& img, int B, int C, int h, int w,
-                         double weight, std::vector<double>& gdisp);
+                         double weight, std::vector<double>& gdisp, int order = 1);
 
 }  // namespace vkdba::ref

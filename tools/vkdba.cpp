@@ -47,6 +47,8 @@ options:
   --pose-lr-scale X    the pose networks' learning rate is lr times X (default 1)
   --max-depth X        depth of disparity 0 (default 100, Monodepth2's)
   --synthesis-depth refined|network  depth the scale-0 view synthesis uses with BA (default refined)
+  --smoothness-order 1|2  edge-aware smoothness of first (Monodepth2) or second differences
+  --smoothness-weight X   base weight of the smoothness term (default 1e-3, Monodepth2's)
   --init-depth X       depth the disparity heads start at (default: sqrt(min * max depth); 0: Monodepth2's random bias)
   --depth-norm depth|disp|none  what BA and the warp see: depth / its mean, disparity / its mean, or raw depth
   --translation-scale X  t = X v for the pose network's 6-vector v (rotation stays 0.01 w)
@@ -70,6 +72,8 @@ struct Args {
   double minutes = -1, lr = 2e-4, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
          init_depth = model::ModelConfig::kInitDepthGeometric;
   std::string depth_norm = "depth", synthesis_depth = "refined";
+  int smoothness_order = 1;
+  double smoothness_weight = 1e-3;
   int epochs = 20, batch = 4, checkpoint_every = 100, picture_every = 100, val_every = 200, ba_iterations = 0;
   uint64_t seed = 0;
   bool resume = false, check_ops = false, progress = true;
@@ -107,6 +111,8 @@ static Args parse(int argc, char** argv) {
       else if (f == "--lr") a.lr = std::stod(value("--lr"));
       else if (f == "--max-depth") a.max_depth = std::stod(value("--max-depth"));
       else if (f == "--synthesis-depth") a.synthesis_depth = value("--synthesis-depth");
+      else if (f == "--smoothness-order") a.smoothness_order = std::stoi(value("--smoothness-order"));
+      else if (f == "--smoothness-weight") a.smoothness_weight = std::stod(value("--smoothness-weight"));
       else if (f == "--init-depth") a.init_depth = std::stod(value("--init-depth"));
       else if (f == "--depth-norm") a.depth_norm = value("--depth-norm");
       else if (f == "--translation-scale") a.translation_scale = std::stod(value("--translation-scale"));
@@ -139,6 +145,10 @@ static model::ModelConfig model_config(const Args& a) {
   m.seed = a.seed;
   m.max_depth = static_cast<float>(a.max_depth);
   m.init_depth = static_cast<float>(a.init_depth);
+  if (a.smoothness_order != 1 && a.smoothness_order != 2)
+    fail("--smoothness-order takes 1 or 2, not ", a.smoothness_order);
+  m.smoothness_order = a.smoothness_order;
+  m.smoothness_weight = static_cast<float>(a.smoothness_weight);
   if (a.synthesis_depth != "refined" && a.synthesis_depth != "network")
     fail("--synthesis-depth takes refined or network, not '", a.synthesis_depth, "'");
   m.synthesis_refined_depth = a.synthesis_depth == "refined";

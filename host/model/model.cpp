@@ -118,6 +118,7 @@ std::map<std::string, std::string> ModelConfig::to_metadata() const {
   m["model.translation_scale"] = num(translation_scale);
   m["model.depth_norm"] = depth_norm_name(depth_norm);
   m["model.smoothness_weight"] = num(smoothness_weight);
+  m["model.smoothness_order"] = std::to_string(smoothness_order);
   m["model.photometric"] = std::string(photometric.reduce == ops::SourceReduce::Min ? "min" : "sum") +
                            (photometric.automask ? ";automask" : "") + ";alpha=" + num(photometric.alpha);
   return m;
@@ -283,14 +284,14 @@ Value reciprocal(Graph& g, const std::string& name, Value x) {
   return y;
 }
 
-Value smoothness(Graph& g, const std::string& name, Value disp, Value img, float weight) {
+Value smoothness(Graph& g, const std::string& name, Value disp, Value img, float weight, int order) {
   Value l = g.value(name + ".out", {1});
   auto state = std::make_shared<ops::SmoothnessState>();
   NodeSpec n{name, "smoothness", {disp, img}, {l},
-             [=](const Ctx& c) { ops::smoothness_forward(c.rec, c.t(disp), c.t(img), weight, c.t(l), false, *state); },
+             [=](const Ctx& c) { ops::smoothness_forward(c.rec, c.t(disp), c.t(img), weight, c.t(l), false, *state, order); },
              // Terminal like the photometric term.
              [=](const Ctx& c) {
-               ops::smoothness_backward(c.rec, c.t(disp), c.t(img), weight, *state, c.g(disp), &c.scratch);
+               ops::smoothness_backward(c.rec, c.t(disp), c.t(img), weight, *state, c.g(disp), &c.scratch, order);
              },
              std::vector<Value>{disp, img}};
   g.add(std::move(n));
@@ -461,7 +462,8 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
     // depth goes flat (seen as disparity 0 everywhere after ~80 steps at lr 1e-3).
     disp = mean_norm(g, "smoothness_" + std::to_string(s) + ".norm", disp);
     const std::string sname = "smoothness_" + std::to_string(s);
-    Value sl = smoothness(g, sname, disp, img, cfg.smoothness_weight / static_cast<float>(1 << s) / cfg.scales);
+    Value sl = smoothness(g, sname, disp, img, cfg.smoothness_weight / static_cast<float>(1 << s) / cfg.scales,
+                          cfg.smoothness_order);
     g.keep(sl);
     h.terms.push_back({sname, sl});
     loss_terms.push_back(sl);

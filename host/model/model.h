@@ -68,6 +68,9 @@ struct ModelConfig {
   DepthNorm depth_norm = DepthNorm::DepthMean;  // what BA and the warp see (see DepthNorm)
   int scales = 4;
   float smoothness_weight = 1e-3f;
+  // 1: Monodepth2's first differences; 2: second differences, which leave a ground plane's
+  // disparity (linear in the row) unpenalised, as SfMLearner and GeoNet do.
+  int smoothness_order = 1;
   ops::PhotometricLossOptions photometric = default_photometric();
   uint64_t seed = 0;
 

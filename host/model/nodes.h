@@ -26,7 +26,7 @@ Warped warp(Graph& g, const std::string& name, Value src, Value depth, Value pos
 // Terminal loss terms: their backward takes dTotal/dterm = 1 and applies their own weight.
 Value photometric_loss(Graph& g, const std::string& name, Value target, const std::vector<Warped>& warped,
                        const std::vector<Value>& sources, const ops::PhotometricLossOptions& opts);
-Value smoothness(Graph& g, const std::string& name, Value disp, Value img, float weight);
+Value smoothness(Graph& g, const std::string& name, Value disp, Value img, float weight, int order = 1);
 struct BAOut {
   Value D, T;
 };
