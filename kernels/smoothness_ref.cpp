@@ -21,47 +21,48 @@ double edge2(const std::vector<double>& img, int b, int C, int hw, int q, int st
   return std::exp(-0.5 * s / C);
 }
 
+// Every term of one image: the difference of `order` over the pixels q, q + st, ... (coefficients
+// 1, -1 or 1, -2, 1) along st = 1 (x) or w (y), its edge weight and the mean's 1/count.
+// f(q, st, coefficients, edge weight, 1/count).
+template <class F>
+void for_each_term(const std::vector<double>& img, int b, int B, int C, int h, int w, int order, F&& f) {
+  static const double c1[] = {1, -1}, c2[] = {1, -2, 1};
+  const double* cf = order == 2 ? c2 : c1;
+  const int hw = h * w;
+  const double inv_x = 1 / (double(B) * h * (w - order)), inv_y = 1 / (double(B) * (h - order) * w);
+  for (int i = 0; i < h; ++i)
+    for (int j = 0; j < w; ++j) {
+      const int q = i * w + j;
+      if (j + order < w)
+        f(q, 1, cf, order == 2 ? edge2(img, b, C, hw, q + 1, 1) : edge(img, b, C, hw, q, q + 1), inv_x);
+      if (i + order < h)
+        f(q, w, cf, order == 2 ? edge2(img, b, C, hw, q + w, w) : edge(img, b, C, hw, q, q + w), inv_y);
+    }
+}
+
 }  // namespace
 
 double smoothness(const std::vector<double>& disp, const std::vector<double>& img, int B, int C, int h, int w,
                   double weight, int order) {
   const int hw = h * w;
-  if (order == 2) {
-    double sx = 0, sy = 0;
-    for (int b = 0; b < B; ++b) {
-      double m = 0;
-      for (int i = 0; i < hw; ++i) m += disp[size_t(b) * hw + i];
-      m /= hw;
-      auto n = [&](int q) { return disp[size_t(b) * hw + q] / (m + kEps); };
-      for (int i = 0; i < h; ++i)
-        for (int j = 0; j < w; ++j) {
-          int q = i * w + j;
-          if (j >= 1 && j + 1 < w) sx += std::abs(n(q - 1) - 2 * n(q) + n(q + 1)) * edge2(img, b, C, hw, q, 1);
-          if (i >= 1 && i + 1 < h) sy += std::abs(n(q - w) - 2 * n(q) + n(q + w)) * edge2(img, b, C, hw, q, w);
-        }
-    }
-    return weight * (sx / (double(B) * h * (w - 2)) + sy / (double(B) * (h - 2) * w));
-  }
-  double sx = 0, sy = 0;
+  double L = 0;
   for (int b = 0; b < B; ++b) {
     double m = 0;
     for (int i = 0; i < hw; ++i) m += disp[size_t(b) * hw + i];
     m /= hw;
     auto n = [&](int q) { return disp[size_t(b) * hw + q] / (m + kEps); };
-    for (int i = 0; i < h; ++i)
-      for (int j = 0; j < w; ++j) {
-        int q = i * w + j;
-        if (j + 1 < w) sx += std::abs(n(q) - n(q + 1)) * edge(img, b, C, hw, q, q + 1);
-        if (i + 1 < h) sy += std::abs(n(q) - n(q + w)) * edge(img, b, C, hw, q, q + w);
-      }
+    for_each_term(img, b, B, C, h, w, order, [&](int q, int st, const double* cf, double e, double inv_count) {
+      double d = 0;
+      for (int k = 0; k <= order; ++k) d += cf[k] * n(q + k * st);
+      L += std::abs(d) * e * inv_count;
+    });
   }
-  return weight * (sx / (double(B) * h * (w - 1)) + sy / (double(B) * (h - 1) * w));
+  return weight * L;
 }
 
 void smoothness_backward(const std::vector<double>& disp, const std::vector<double>& img, int B, int C, int h, int w,
                          double weight, std::vector<double>& gdisp, int order) {
   const int hw = h * w;
-  const double cx = weight / (double(B) * h * (w - order)), cy = weight / (double(B) * (h - order) * w);
   auto sgn = [](double v) { return v > 0 ? 1.0 : v < 0 ? -1.0 : 0.0; };
   for (int b = 0; b < B; ++b) {
     double m = 0;
@@ -69,37 +70,14 @@ void smoothness_backward(const std::vector<double>& disp, const std::vector<doub
     m /= hw;
     const double inv = 1 / (m + kEps);
     auto n = [&](int q) { return disp[size_t(b) * hw + q] * inv; };
-    // dL/dn by scattering each term's derivative to its two pixels.
+    // dL/dn by scattering each term's derivative to its pixels.
     std::vector<double> gn(hw, 0);
-    for (int i = 0; i < h; ++i)
-      for (int j = 0; j < w; ++j) {
-        int q = i * w + j;
-        if (order == 2) {
-          if (j >= 1 && j + 1 < w) {
-            double g = cx * edge2(img, b, C, hw, q, 1) * sgn(n(q - 1) - 2 * n(q) + n(q + 1));
-            gn[q - 1] += g;
-            gn[q] -= 2 * g;
-            gn[q + 1] += g;
-          }
-          if (i >= 1 && i + 1 < h) {
-            double g = cy * edge2(img, b, C, hw, q, w) * sgn(n(q - w) - 2 * n(q) + n(q + w));
-            gn[q - w] += g;
-            gn[q] -= 2 * g;
-            gn[q + w] += g;
-          }
-          continue;
-        }
-        if (j + 1 < w) {
-          double g = cx * edge(img, b, C, hw, q, q + 1) * sgn(n(q) - n(q + 1));
-          gn[q] += g;
-          gn[q + 1] -= g;
-        }
-        if (i + 1 < h) {
-          double g = cy * edge(img, b, C, hw, q, q + w) * sgn(n(q) - n(q + w));
-          gn[q] += g;
-          gn[q + w] -= g;
-        }
-      }
+    for_each_term(img, b, B, C, h, w, order, [&](int q, int st, const double* cf, double e, double inv_count) {
+      double d = 0;
+      for (int k = 0; k <= order; ++k) d += cf[k] * n(q + k * st);
+      const double g = weight * inv_count * e * sgn(d);
+      for (int k = 0; k <= order; ++k) gn[q + k * st] += cf[k] * g;
+    });
     // n_q = d_q / (m + eps), m = mean(d).
     double T = 0;
     for (int q = 0; q < hw; ++q) T += gn[q] * disp[size_t(b) * hw + q];

@@ -17,26 +17,7 @@ layout(std430, binding = 4) buffer DX { float dx[]; };
 layout(std430, binding = 5) buffer DG { float dgamma[]; };
 layout(std430, binding = 6) buffer DB { float dbeta[]; };
 layout(push_constant) uniform P { int N, C, HW; uint want_dx; } p;
-shared float partial[256];
-
-float block_sum(float v) {
-  v = subgroupAdd(v);
-  if (subgroupElect()) partial[gl_SubgroupID] = v;
-  barrier();
-  float r = 0.0;
-  for (uint s = 0; s < gl_NumSubgroups; ++s) r += partial[s];
-  barrier();
-  return r;
-}
-
-struct Cursor { int n, i; };  // as in batchnorm_fwd
-Cursor first(int lid) { return Cursor(lid / p.HW, lid % p.HW); }
-int index_of(Cursor k, int c) { return (k.n * p.C + c) * p.HW + k.i; }
-void advance(inout Cursor k, int wg) {
-  k.n += wg / p.HW;
-  k.i += wg % p.HW;
-  if (k.i >= p.HW) { k.i -= p.HW; ++k.n; }
-}
+#include "batchnorm_loops.glsl"
 
 void main() {
   const int c = int(gl_WorkGroupID.x), lid = int(gl_LocalInvocationID.x), wg = int(gl_WorkGroupSize.x);

@@ -19,30 +19,7 @@ layout(std430, binding = 4) buffer RM { float running_mean[]; };
 layout(std430, binding = 5) buffer RV { float running_var[]; };
 layout(std430, binding = 6) writeonly buffer Save { float save[]; };  // [2, C]: mean, invstd
 layout(push_constant) uniform P { int N, C, HW; float eps, momentum; } p;
-shared float partial[256];  // one per subgroup (1024 invocations of subgroups of 4 or more)
-
-// Sum over the workgroup, returned to every invocation.
-float block_sum(float v) {
-  v = subgroupAdd(v);
-  if (subgroupElect()) partial[gl_SubgroupID] = v;
-  barrier();
-  float r = 0.0;
-  for (uint s = 0; s < gl_NumSubgroups; ++s) r += partial[s];
-  barrier();
-  return r;
-}
-
-// A cursor over channel c's N*HW values, lane lid taking every wg-th: one loop over the
-// flattened (n, pixel) range keeps every lane busy when the maps are small (2x6 maps, 256
-// channels), and stepping (n, i) by the uniform (wg / HW, wg % HW) needs no per-element division.
-struct Cursor { int n, i; };
-Cursor first(int lid) { return Cursor(lid / p.HW, lid % p.HW); }
-int index_of(Cursor k, int c) { return (k.n * p.C + c) * p.HW + k.i; }
-void advance(inout Cursor k, int wg) {
-  k.n += wg / p.HW;
-  k.i += wg % p.HW;
-  if (k.i >= p.HW) { k.i -= p.HW; ++k.n; }
-}
+#include "batchnorm_loops.glsl"
 
 void main() {
   const int c = int(gl_WorkGroupID.x), lid = int(gl_LocalInvocationID.x), wg = int(gl_WorkGroupSize.x);

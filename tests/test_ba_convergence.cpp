@@ -69,6 +69,20 @@ void pose_error(const std::vector<float>& Te, const Vec& Tt, double& rot, double
   trans /= n;
 }
 
+// Mean over the S sources of batch element b of |sc t_estimated - t_true|.
+double element_translation_error(const std::vector<float>& Te, const Vec& Tt, int b, int S, double sc) {
+  double err = 0;
+  for (int s = 0; s < S; ++s) {
+    double e2 = 0;
+    for (int i = 0; i < 3; ++i) {
+      const size_t o = 16 * (S * b + s) + 4 * i + 3;
+      e2 += (sc * Te[o] - Tt[o]) * (sc * Te[o] - Tt[o]);
+    }
+    err += std::sqrt(e2) / S;
+  }
+  return err;
+}
+
 // Translation error after the best per-batch-element scale (monocular BA has a scale gauge:
 // depth and translation may scale together at no cost).
 double scaled_translation_error(const std::vector<float>& Te, const Vec& Tt, int B, int S) {
@@ -82,14 +96,7 @@ double scaled_translation_error(const std::vector<float>& Te, const Vec& Tt, int
         den += Te[o] * Te[o];
       }
     const double sc = den > 0 ? num / den : 1.0;
-    for (int s = 0; s < S; ++s) {
-      double e2 = 0;
-      for (int i = 0; i < 3; ++i) {
-        const size_t o = 16 * (S * b + s) + 4 * i + 3;
-        e2 += (sc * Te[o] - Tt[o]) * (sc * Te[o] - Tt[o]);
-      }
-      err += std::sqrt(e2) / (B * S);
-    }
+    err += element_translation_error(Te, Tt, b, S, sc) / B;
   }
   return err;
 }
@@ -123,14 +130,7 @@ double depth_aligned_translation_error(const std::vector<float>& Te, const std::
       den += static_cast<double>(de[b * N + p]) * de[b * N + p];
     }
     const double sc = num / den;
-    for (int s = 0; s < S; ++s) {
-      double e2 = 0;
-      for (int i = 0; i < 3; ++i) {
-        const size_t o = 16 * (S * b + s) + 4 * i + 3;
-        e2 += (sc * Te[o] - Tt[o]) * (sc * Te[o] - Tt[o]);
-      }
-      err += std::sqrt(e2) / (B * S);
-    }
+    err += element_translation_error(Te, Tt, b, S, sc) / B;
   }
   return err;
 }

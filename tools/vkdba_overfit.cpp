@@ -25,6 +25,7 @@
 #include "host/data/odometry.h"
 #include "kernels/photometric_ref.h"
 #include "kernels/warp_ref.h"
+#include "host/eval/depth_metrics.h"
 #include "host/eval/drivers.h"
 #include "host/model/model.h"
 #include "host/runtime/runtime.h"
@@ -92,11 +93,8 @@ static double batch_abs_rel(const std::string& root, const data::Batch& b, const
         pr.push_back(min_depth > 0 ? 1.0 / (1.0 / max_depth + (1.0 / min_depth - 1.0 / max_depth) * s) : s);
       }
     if (gt.empty()) continue;
-    auto med = [](std::vector<double> v) {
-      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-      return v[v.size() / 2];
-    };
-    const double scale = med(gt) / med(pr);
+    std::vector<double> gs = gt, ps = pr;
+    const double scale = eval::median_of(gs) / eval::median_of(ps);
     for (size_t i = 0; i < gt.size(); ++i) sum += std::abs(pr[i] * scale - gt[i]) / gt[i], ++n;
   }
   return n ? sum / n : 0.0;
@@ -113,14 +111,7 @@ static void gt_check(const std::string& root, const data::Batch& b, const model:
   auto loss_of = [&](double tscale, bool flat, bool ident) {
     std::vector<double> depth(static_cast<size_t>(B) * H * W), pose(static_cast<size_t>(B) * S * 16);
     for (int bi = 0; bi < B; ++bi) {
-      std::istringstream is(b.ids[bi]);
-      std::string drive, side;
-      long frame = 0;
-      is >> drive >> frame >> side;
-      char name[32];
-      std::snprintf(name, sizeof name, "%010ld.png", frame);
-      cv::Mat d = data::load_depth_png(root + "/" + drive + "/exact/depth_0" + (side == "r" ? "3" : "2") + "/" + name);
-      cv::resize(d, d, cv::Size(W, H), 0, 0, cv::INTER_NEAREST);
+      const cv::Mat d = exact_depth(root, b, bi);
       double mean = 0;
       for (int y = 0; y < H; ++y)
         for (int x = 0; x < W; ++x) {
