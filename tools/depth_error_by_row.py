@@ -1,0 +1,62 @@
+#!/usr/bin/env python3
+"""abs_rel of depth predictions against the generator's exact depth, per band of image rows.
+
+Takes the float depth maps `vkdba infer` writes (<frame>_depth.npy) and the generated drive's
+exact depth (exact/depth_02/<frame>.png, 16-bit, depth * 256). It scores the rows of the Garg
+crop and up to 80 m, median-scaled per image, and prints each band's median exact and predicted
+depth: where in the image a model's depth is wrong.
+
+    vkdba infer --run runs/default --out /tmp/pred runs/data/2011_09_26/<test drive>/image_02/data/<frames>
+    /usr/bin/python3 tools/depth_error_by_row.py /tmp/pred runs/data/2011_09_26/<test drive>/exact/depth_02 [--band 6]
+
+Needs python3-numpy and python3-pil.
+"""
+import argparse
+import glob
+import os
+import sys
+
+import numpy as np
+from PIL import Image
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("pred_dir", help="folder of <frame>_depth.npy from vkdba infer")
+    ap.add_argument("exact_dir", help="the drive's exact/depth_02 folder")
+    ap.add_argument("--band", type=int, default=6, help="rows per band (default 6)")
+    a = ap.parse_args()
+    preds = sorted(glob.glob(os.path.join(a.pred_dir, "*_depth.npy")))
+    if not preds:
+        sys.exit(f"depth_error_by_row: {a.pred_dir} holds no *_depth.npy")
+    P, G = [], []
+    for p in preds:
+        frame = os.path.basename(p)[: -len("_depth.npy")]
+        gpath = os.path.join(a.exact_dir, frame + ".png")
+        if not os.path.exists(gpath):
+            sys.exit(f"depth_error_by_row: no exact depth {gpath} for {p}")
+        g = np.asarray(Image.open(gpath), dtype=np.float64) / 256.0
+        d = np.load(p).astype(np.float64)
+        if d.shape != g.shape:
+            sys.exit(f"depth_error_by_row: {p} is {d.shape}, its exact depth {gpath} is {g.shape}")
+        P.append(d)
+        G.append(g)
+    P, G = np.array(P), np.array(G)
+    h = G.shape[1]
+    r0 = int(0.40810811 * h)
+    valid = (G > 1e-3) & (G < 80)
+    valid[:, :r0] = False
+    for i in range(len(P)):
+        P[i] *= np.median(G[i][valid[i]]) / np.median(P[i][valid[i]])
+    err = np.abs(P - G) / np.where(valid, G, 1.0)
+    print(f"{len(P)} images, abs_rel over the crop's rows {r0}-{h - 1}: {err[valid].mean():.3f}")
+    for r in range(r0, h, a.band):
+        m = valid[:, r:r + a.band]
+        if not m.any():
+            continue
+        print(f"  rows {r}-{min(r + a.band, h) - 1}: abs_rel {err[:, r:r + a.band][m].mean():.3f}, "
+              f"exact {np.median(G[:, r:r + a.band][m]):.1f} m, predicted {np.median(P[:, r:r + a.band][m]):.1f} m")
+
+
+if __name__ == "__main__":
+    main()
