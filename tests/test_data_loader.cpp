@@ -141,6 +141,33 @@ TEST_F(DataLoader, BatchShapes) {
   EXPECT_LT(l5.size(), l.size());
 }
 
+// frame_stride 2 with 3 frames takes the same neighbours as frames 0, 2 and 4 of a 5-frame
+// snippet: the same centres survive (both need two kept frames each side), in the same order.
+TEST_F(DataLoader, FrameStrideTakesFartherNeighbours) {
+  LoaderConfig c5 = config(), s2 = config();
+  c5.snippet = 5;
+  c5.augment = false;
+  s2.frame_stride = 2;
+  s2.augment = false;
+  Loader l5(c5), l2(s2);
+  ASSERT_EQ(l5.size(), l2.size());
+  const auto b5 = epoch(l5, 0, 2), b2 = epoch(l2, 0, 2);
+  ASSERT_EQ(b5.size(), 2u);
+  ASSERT_EQ(b2.size(), 2u);
+  const size_t fr = 3 * 64 * 192;
+  for (size_t k = 0; k < 2; ++k) {
+    EXPECT_EQ(b5[k].ids, b2[k].ids);
+    EXPECT_EQ(b5[k].K, b2[k].K);
+    for (size_t i = 0; i < 4; ++i)
+      for (size_t f = 0; f < 3; ++f)
+        EXPECT_TRUE(std::equal(b2[k].images.begin() + (i * 3 + f) * fr, b2[k].images.begin() + (i * 3 + f + 1) * fr,
+                               b5[k].images.begin() + (i * 5 + 2 * f) * fr))
+            << "batch " << k << " snippet " << i << " frame " << f;
+  }
+  s2.frame_stride = 0;
+  EXPECT_THROW(Loader{s2}, vkdba::Error);
+}
+
 TEST_F(DataLoader, DeterministicForASeed) {
   LoaderConfig a = config(), b = config(), c = config();
   a.threads = 1;

@@ -146,10 +146,12 @@ static std::vector<float> pattern(int B, int H, int W, double shift, uint64_t se
 
 // One training step of the whole model at tiny sizes: its parameter gradients against central
 // differences of the loss along each parameter's gradient direction.
-static void check_step(Device& dev, BAMode mode, double tol, double eps) {
+static void check_step(Device& dev, BAMode mode, double tol, double eps,
+                       const std::function<void(ModelConfig&)>& variant = nullptr) {
 
   ModelConfig cfg = preset_config("tiny");
   cfg.ba = mode;
+  if (variant) variant(cfg);
   // Sum over sources without auto-masking: the loss is then smooth in the parameters (the
   // minimum and the identity mask switch between branches, which differences cannot follow).
   cfg.photometric.reduce = ops::SourceReduce::Sum;
@@ -207,7 +209,7 @@ static void check_step(Device& dev, BAMode mode, double tol, double eps) {
   const double again = loss_at(base);
   ASSERT_NEAR(again, L0, 1e-6 * std::abs(L0)) << "the forward is not repeatable";
   int compared = 0;
-  for (const char* name : {"depth.dispconv_0.weight", "depth.upconv_1_1.conv.bias", "encoder.layer1.0.conv1.weight",
+  for (const char* name : {"depth.dispconv_0.weight", "depth.dispconv_3.weight", "depth.upconv_1_1.conv.bias", "encoder.layer1.0.conv1.weight",
                            "encoder.bn1.weight", "pose.pose_2.bias", "pose.squeeze.weight", "pose_encoder.conv1.weight",
                            "fpn.merge_1.weight", "ba.level1.mlp", "ba.level3.mlp"}) {
     if (cfg.ba == BAMode::Off && (std::string(name).rfind("ba.", 0) == 0 || std::string(name).rfind("fpn", 0) == 0)) continue;
@@ -227,6 +229,19 @@ TEST_F(ModelTest, TrainingStepGradientsMatchFiniteDifferencesNoBA) { check_step(
 // 2.5e-4, the smallest compared) swing from 0.2x to 1.8x of it as mask jumps fall inside or
 // outside the step; at 3e-3 and 1e-2 they agree.
 TEST_F(ModelTest, TrainingStepGradientsMatchFiniteDifferencesWithBA) { check_step(dev, BAMode::On, 0.6, 3e-3); }
+
+// The options that change the graph: residual disparity heads (each finer logit adds the
+// upsampled coarser one) and both depths in the scale-0 synthesis.
+TEST_F(ModelTest, TrainingStepGradientsResidualHeadsNoBA) {
+  check_step(dev, BAMode::Off, 0.2, 1e-3, [](ModelConfig& c) { c.decoder.residual_heads = true; });
+}
+// (Residual heads with BA are not differenced: their initial depth, a sum of four random heads,
+// puts the tiny BA layer where its mask jumps dominate: the differences of ba.level3.mlp read
+// 0.45, 1.13 and 0.87 at steps 1e-3, 3e-3 and 1e-2 against a gradient of 0.28. The heads'
+// graph is checked above, and the layer's gradients hold for any input depth.)
+TEST_F(ModelTest, TrainingStepGradientsBothDepthsWithBA) {
+  check_step(dev, BAMode::On, 0.6, 3e-3, [](ModelConfig& c) { c.synthesis = SynthesisDepth::Both; });
+}
 
 
 // The loss-side chain alone, piece by piece: disparity -> depth -> mean normalisation -> warp ->

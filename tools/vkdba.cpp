@@ -40,19 +40,24 @@ options:
   --preset cpu|paper   model size and input size (default cpu: 64x192)
   --ba off|on|prior    BA layer off (pose CNN only), on, or on with the depth prior (default on)
   --steps N            stop after N steps in all
-  --minutes M          stop after M minutes of training in this run (default 3 when no --steps)
-  --epochs N           stop after N epochs (default 20)
+  --minutes M          stop after M minutes of training in this run (default: no limit)
+  --epochs N           stop after N epochs (default 20, Monodepth2's: 1000 steps on the default data)
   --batch N            batch size (default 4)
   --lr X               Adam learning rate (default 2e-4)
   --pose-lr-scale X    the pose networks' learning rate is lr times X (default 1)
   --max-depth X        depth of disparity 0 (default 100, Monodepth2's)
-  --synthesis-depth refined|network  depth the scale-0 view synthesis uses with BA (default refined)
+  --synthesis-depth refined|network|both  depth the scale-0 view synthesis uses with BA (default refined)
   --smoothness-order 1|2  edge-aware smoothness of first (Monodepth2) or second differences
   --smoothness-weight X   base weight of the smoothness term (default 1e-3, Monodepth2's)
   --init-depth X       depth the disparity heads start at (default: sqrt(min * max depth); 0: Monodepth2's random bias)
   --depth-norm depth|disp|none  what BA and the warp see: depth / its mean, disparity / its mean, or raw depth
   --translation-scale X  t = X v for the pose network's 6-vector v (rotation stays 0.01 w)
   --seed N             seed of initialisation, data order and augmentation (default 0)
+  --frame-stride N     frames between a snippet's neighbours (default 1)
+  --data-seed N        seed of the generated dataset (default: --seed)
+  --disp-heads independent|residual  Monodepth2's independent disparity heads, or each finer head a
+                       correction to the upsampled coarser one (default independent)
+  --decoder-bn on|off  batch norm after each depth-decoder conv but the heads (default off, Monodepth2)
   --resume             continue from the run's checkpoint
   --checkpoint-every N steps between checkpoints (default 100)
   --picture-every N    steps between pictures (default 100; 0 none)
@@ -76,6 +81,9 @@ struct Args {
   double smoothness_weight = 1e-3;
   int epochs = 20, batch = 4, checkpoint_every = 100, picture_every = 100, val_every = 200, ba_iterations = 0;
   uint64_t seed = 0;
+  int64_t data_seed = -1;
+  int frame_stride = 1;
+  std::string decoder_bn = "off", disp_heads = "independent";
   bool resume = false, check_ops = false, progress = true;
   std::vector<std::string> inputs;
 };
@@ -118,6 +126,10 @@ static Args parse(int argc, char** argv) {
       else if (f == "--translation-scale") a.translation_scale = std::stod(value("--translation-scale"));
       else if (f == "--pose-lr-scale") a.pose_lr_scale = std::stod(value("--pose-lr-scale"));
       else if (f == "--seed") a.seed = std::stoull(value("--seed"));
+      else if (f == "--frame-stride") a.frame_stride = std::stoi(value("--frame-stride"));
+      else if (f == "--data-seed") a.data_seed = std::stoll(value("--data-seed"));
+      else if (f == "--decoder-bn") a.decoder_bn = value("--decoder-bn");
+      else if (f == "--disp-heads") a.disp_heads = value("--disp-heads");
       else if (f == "--checkpoint-every") a.checkpoint_every = std::stoi(value("--checkpoint-every"));
       else if (f == "--picture-every") a.picture_every = std::stoi(value("--picture-every"));
       else if (f == "--val-every") a.val_every = std::stoi(value("--val-every"));
@@ -133,7 +145,7 @@ static Args parse(int argc, char** argv) {
       fail("option ", f, " needs a number, got '", argv[i], "'");
     }
   }
-  if (a.minutes < 0) a.minutes = a.steps > 0 ? 0 : 3;
+  if (a.minutes < 0) a.minutes = 0;
   if (a.run.empty()) a.run = "runs/" + a.preset + "-ba-" + a.ba;
   return a;
 }
@@ -149,9 +161,12 @@ static model::ModelConfig model_config(const Args& a) {
     fail("--smoothness-order takes 1 or 2, not ", a.smoothness_order);
   m.smoothness_order = a.smoothness_order;
   m.smoothness_weight = static_cast<float>(a.smoothness_weight);
-  if (a.synthesis_depth != "refined" && a.synthesis_depth != "network")
-    fail("--synthesis-depth takes refined or network, not '", a.synthesis_depth, "'");
-  m.synthesis_refined_depth = a.synthesis_depth == "refined";
+  m.synthesis = model::parse_synthesis_depth(a.synthesis_depth);
+  if (a.decoder_bn != "on" && a.decoder_bn != "off") fail("--decoder-bn takes on or off, not '", a.decoder_bn, "'");
+  m.decoder.batchnorm = a.decoder_bn == "on";
+  if (a.disp_heads != "independent" && a.disp_heads != "residual")
+    fail("--disp-heads takes independent or residual, not '", a.disp_heads, "'");
+  m.decoder.residual_heads = a.disp_heads == "residual";
   m.translation_scale = static_cast<float>(a.translation_scale);
   m.depth_norm = model::parse_depth_norm(a.depth_norm);
   if (a.ba_iterations > 0) m.ba_options.iterations = a.ba_iterations;
@@ -160,7 +175,8 @@ static model::ModelConfig model_config(const Args& a) {
 
 static data::GeneratedDataset dataset(const Args& a, const model::ModelConfig& m) {
   // The generator reuses a dataset it wrote before with the same configuration.
-  return data::generate_default_dataset(a.data, a.seed, m.height, m.width);
+  const uint64_t seed = a.data_seed >= 0 ? static_cast<uint64_t>(a.data_seed) : a.seed;
+  return data::generate_default_dataset(a.data, seed, m.height, m.width);
 }
 
 // CV_32FC3 RGB (any size) -> planes [3,H,W] at the model's size.
@@ -294,6 +310,7 @@ static int run(const Args& a) {
     tc.run_dir = a.run;
     tc.data.root = ds.root;
     tc.data.split_file = split_path(ds, ds.train_split);
+    tc.data.frame_stride = a.frame_stride;
     tc.val_split = split_path(ds, ds.val_split);
     tc.steps = a.steps;
     tc.minutes = a.minutes;

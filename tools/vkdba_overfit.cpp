@@ -7,6 +7,8 @@
 //                 (prints the loss, gradient norms and, every 10 steps, the batch's own depth abs_rel)
 //   vkdba_overfit --baselines   (scores the ground truth, a flat map and a ground plane)
 //   vkdba_overfit --gt-check    (the first batch warped with the generator's exact depth and pose)
+//   vkdba_overfit --exact-pose --ba off --depth-norm none
+//                               (depth alone, learnt with the generator's exact poses)
 //   vkdba_overfit --pose-check CKPT [--ba off] [--translation-scale X] [--depth-norm N]
 //                               (a checkpoint's pose network against the exact translations)
 #include <algorithm>
@@ -208,11 +210,11 @@ int main(int argc, char** argv) {
   try {
     std::string data = "runs/data", ba = "off";
     int steps = 40;
-    bool baselines = false, gtcheck = false;
+    bool baselines = false, gtcheck = false, exactpose = false, residual = false;
     std::string posecheck;
     double tscale = 0.01;
     std::string depth_norm = "depth";
-    bool network_depth = false;
+    std::string synthesis = "refined";
     double lr = 2e-4, pose_lr_scale = 1, init_depth = model::ModelConfig::kInitDepthGeometric;
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
@@ -227,13 +229,15 @@ int main(int argc, char** argv) {
       else if (f == "--ba") ba = val();
       else if (f == "--baselines") baselines = true;
       else if (f == "--gt-check") gtcheck = true;
+      else if (f == "--exact-pose") exactpose = true;
+      else if (f == "--residual-heads") residual = true;
       else if (f == "--pose-check") posecheck = val();
       else if (f == "--translation-scale") tscale = std::stod(val());
       else if (f == "--depth-norm") depth_norm = val();
       else if (f == "--init-depth") init_depth = std::stod(val());
-      else if (f == "--synthesis-depth") network_depth = val() == "network";
+      else if (f == "--synthesis-depth") synthesis = val();
       else fail("unknown option '", f, "' (--data DIR, --steps N, --lr X, --pose-lr-scale X, --ba off|on|prior, --baselines, "
-                "--gt-check, --pose-check CKPT, --translation-scale X, --depth-norm depth|disp|none, --init-depth X, --synthesis-depth refined|network)");
+                "--gt-check, --exact-pose, --residual-heads, --pose-check CKPT, --translation-scale X, --depth-norm depth|disp|none, --init-depth X, --synthesis-depth refined|network|both)");
     }
     Device dev;
     train::TrainConfig tc;
@@ -242,7 +246,14 @@ int main(int argc, char** argv) {
     tc.model.translation_scale = static_cast<float>(tscale);
     tc.model.depth_norm = model::parse_depth_norm(depth_norm);
     tc.model.init_depth = static_cast<float>(init_depth);
-    tc.model.synthesis_refined_depth = !network_depth;
+    tc.model.synthesis = model::parse_synthesis_depth(synthesis);
+    tc.model.decoder.residual_heads = residual;
+    if (exactpose) {
+      // The generator's poses are in metres, so the depth must be too: no normalisation.
+      if (tc.model.ba != model::BAMode::Off || tc.model.depth_norm != model::DepthNorm::None)
+        fail("--exact-pose needs --ba off and --depth-norm none (the exact poses are in metres)");
+      tc.model.given_pose = true;
+    }
     const auto ds = data::generate_default_dataset(data, 0, tc.model.height, tc.model.width);
     tc.data.root = ds.root;
     tc.data.split_file = ds.train_split;
@@ -291,7 +302,18 @@ int main(int argc, char** argv) {
     loader.start_epoch(0);
     data::Batch b;
     if (!loader.next(b)) fail("the training split ", ds.train_split, " has no batch");
-    const auto in = model::make_step_inputs(b, tc.model);
+    auto in = model::make_step_inputs(b, tc.model);
+    if (exactpose) {
+      const int S = tc.model.sources, mid = b.S / 2;
+      for (int bi = 0; bi < b.B; ++bi)
+        for (int k = 0, f = 0; f < b.S; ++f) {
+          if (f == mid) continue;
+          const Eigen::Matrix4d T = exact_pose(ds.root, b.ids[bi], f - mid);
+          for (int e = 0; e < 16; ++e) in.pose.push_back(static_cast<float>(T(e / 4, e % 4)));
+          ++k;
+          (void)S;
+        }
+    }
     std::printf("identity min-L1 over sources: %.5f (x0.15 + SSIM share in the loss)\n", identity_l1(in));
     if (gtcheck) {
       gt_check(ds.root, b, in, tc.model.sources);
@@ -326,8 +348,8 @@ int main(int argc, char** argv) {
         for (int64_t k = 0; k < numel; ++k) ss += double(grads[e.offset + k]) * grads[e.offset + k];
         g[group(e.name)] += ss;
       }
-      std::printf("step %3d loss %.5f photo0 %.5f smooth0 %.2e |g| %.3e", s, t["loss"], t["photometric_0"],
-                  t["smoothness_0"], t["grad_norm"]);
+      std::printf("step %3d loss %.5f photo %.5f %.5f %.5f %.5f smooth0 %.2e |g| %.3e", s, t["loss"], t["photometric_0"],
+                  t["photometric_1"], t["photometric_2"], t["photometric_3"], t["smoothness_0"], t["grad_norm"]);
       if (s % 10 == 0 || s == 1)
         std::printf(" batch_abs_rel %.4f", batch_abs_rel(ds.root, b, tr.model().executor().tensor(tr.model().disp0).download(),
                                                         tc.model.min_depth, tc.model.max_depth));

@@ -148,7 +148,7 @@ struct Loader::Impl {
     }
     std::map<int64_t, int> pos;
     for (size_t i = 0; i < kept.frames.size(); ++i) pos[kept.frames[i]] = static_cast<int>(i);
-    const int half = cfg.snippet / 2, m = static_cast<int>(kept.paths.size());
+    const int half = cfg.snippet / 2 * cfg.frame_stride, m = static_cast<int>(kept.paths.size());
     const int ci = static_cast<int>(clips.size());
     for (const auto& [frame, id] : centres) {
       auto it = pos.find(frame);
@@ -238,7 +238,7 @@ struct Loader::Impl {
     if (cfg.augment) aug = draw_augmentation(hash_key(cfg.seed, static_cast<uint64_t>(ep->number), si));
     Eigen::Matrix3d K;
     for (int f = 0; f < S; ++f) {
-      cv::Mat img = load_native(c, static_cast<size_t>(s.centre - half + f));
+      cv::Mat img = load_native(c, static_cast<size_t>(s.centre + (f - half) * cfg.frame_stride));
       ResizedImage r = resize_with_intrinsics(img, c.K, H, W);
       if (aug.flip) {
         cv::flip(r.image, r.image, 1);
@@ -315,6 +315,7 @@ Loader::Loader(const LoaderConfig& cfg) : impl_(std::make_unique<Impl>()) {
   VKDBA_CHECK(cfg.batch > 0, "loader: batch ", cfg.batch, " must be positive");
   VKDBA_CHECK(cfg.snippet >= 1 && cfg.snippet % 2 == 1, "loader: snippet ", cfg.snippet,
               " must be odd (the target is the middle frame)");
+  VKDBA_CHECK(cfg.frame_stride >= 1, "loader: frame_stride ", cfg.frame_stride, " must be at least 1");
   const int threads = std::max(1, cfg.threads);
   if (cfg.format == "kitti_raw") {
     VKDBA_CHECK(!cfg.split_file.empty(), "loader: split_file is empty");

@@ -16,6 +16,9 @@ struct LoaderConfig {
   int height = 64, width = 192;  // network input size
   int batch = 4;
   int snippet = 3;             // frames per snippet (target is the middle one)
+  // Neighbours are this many kept frames apart: at a small input size a wider baseline gives the
+  // photometric loss the parallax (in pixels) that consecutive frames give at full size.
+  int frame_stride = 1;
   bool augment = true;
   bool filter_static = true;
   double static_flow_px = 1.0;  // mean flow (pixels of the source images) below which a frame is static

@@ -27,6 +27,17 @@ BAMode parse_ba_mode(const std::string& s) {
   fail("--ba takes off, on or prior, not '", s, "'");
 }
 
+const char* synthesis_depth_name(SynthesisDepth s) {
+  return s == SynthesisDepth::Refined ? "refined" : s == SynthesisDepth::Network ? "network" : "both";
+}
+
+SynthesisDepth parse_synthesis_depth(const std::string& s) {
+  if (s == "refined") return SynthesisDepth::Refined;
+  if (s == "network") return SynthesisDepth::Network;
+  if (s == "both") return SynthesisDepth::Both;
+  fail("--synthesis-depth takes refined, network or both, not '", s, "'");
+}
+
 const char* depth_norm_name(DepthNorm n) {
   return n == DepthNorm::DepthMean ? "depth" : n == DepthNorm::DispMean ? "disp" : "none";
 }
@@ -103,7 +114,7 @@ std::map<std::string, std::string> ModelConfig::to_metadata() const {
   m["model.batch"] = std::to_string(batch);
   m["model.sources"] = std::to_string(sources);
   m["model.encoder"] = std::to_string(encoder.stem) + ";" + arr(encoder.stages);
-  m["model.decoder"] = arr(decoder.ch) + (decoder.batchnorm ? ";bn" : "");
+  m["model.decoder"] = arr(decoder.ch) + (decoder.batchnorm ? ";bn" : "") + (decoder.residual_heads ? ";residual" : "");
   m["model.pose_encoder"] = std::to_string(pose_encoder.stem) + ";" + arr(pose_encoder.stages);
   m["model.pose_channels"] = std::to_string(pose_channels);
   m["model.feature_channels"] = std::to_string(feature_channels);
@@ -113,7 +124,7 @@ std::map<std::string, std::string> ModelConfig::to_metadata() const {
   m["model.ba.prior_weight"] = num(prior_weight);
   m["model.depth_range"] = num(min_depth) + "," + num(max_depth);
   m["model.init_depth"] = num(init_depth);
-  m["model.synthesis_depth"] = synthesis_refined_depth ? "refined" : "network";
+  m["model.synthesis_depth"] = synthesis_depth_name(synthesis);
   m["model.scales"] = std::to_string(scales);
   m["model.translation_scale"] = num(translation_scale);
   m["model.depth_norm"] = depth_norm_name(depth_norm);
@@ -393,7 +404,7 @@ static BAOut ba_stage(Graph& g, Layers& L, const ModelConfig& cfg, const std::ve
 // ---- the training graph ----
 
 struct TrainHandles {
-  Value frames, pairs, target, K;
+  Value frames, pairs, target, K, pose;
   std::vector<Value> sources;
   std::vector<std::pair<std::string, Value>> terms;
   Value disp0, depth_out, warped0, pose_init, pose_out;
@@ -419,9 +430,15 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   // D0 = depth(I_t)
   std::vector<Value> disps = depth_decoder(L, "depth", tfeat, H, W, cfg.decoder_config());
   // T0 = pose(I_t, I_s), one pair per source
-  std::vector<Value> penc = resnet18_encoder(L, "pose_encoder", h.pairs, cfg.pose_encoder);
-  Value T0 = pose_vec(g, "pose_vec", pose_decoder(L, "pose", penc[4], cfg.pose_channels, cfg.translation_scale / 0.01f), B, S);
-  T0 = target_to_source_poses(L, "pose_order", T0, (S + 1) / 2);
+  Value T0;
+  if (cfg.given_pose) {
+    if (ba) fail("given poses (a diagnostic) need the BA layer off");
+    T0 = h.pose = g.input("pose_given", {B, S, 4, 4});
+  } else {
+    std::vector<Value> penc = resnet18_encoder(L, "pose_encoder", h.pairs, cfg.pose_encoder);
+    T0 = pose_vec(g, "pose_vec", pose_decoder(L, "pose", penc[4], cfg.pose_channels, cfg.translation_scale / 0.01f), B, S);
+    T0 = target_to_source_poses(L, "pose_order", T0, (S + 1) / 2);
+  }
 
   std::vector<Value> depth(cfg.scales);
   for (int s = 0; s < cfg.scales; ++s) {
@@ -432,41 +449,48 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   Value T = T0, D_hat = depth[0];
   if (ba) {
     BAOut r = ba_stage(g, L, cfg, enc, F, S, depth[0], T0, h.K);
-    if (cfg.synthesis_refined_depth) D_hat = r.D;
+    if (cfg.synthesis != SynthesisDepth::Network) D_hat = r.D;
     T = r.T;
   }
 
   std::vector<Value> loss_terms;
-  for (int s = 0; s < cfg.scales; ++s) {
+  // The photometric and smoothness terms of one output scale, from depth D (normalised) and the
+  // disparity whose smoothness is penalised.
+  auto scale_terms = [&](int s, const std::string& tag, Value D, Value disp) {
     std::vector<Warped> w;
-    Value D = s == 0 ? D_hat : depth[s];
     for (int k = 0; k < S; ++k)
-      w.push_back(warp(g, "warp_" + std::to_string(s) + "_" + std::to_string(k), h.sources[k], D, T, k, h.K));
+      w.push_back(warp(g, "warp_" + tag + "_" + std::to_string(k), h.sources[k], D, T, k, h.K));
     ops::PhotometricLossOptions po = cfg.photometric;
     po.weight = 1.0f / cfg.scales;
-    const std::string name = "photometric_" + std::to_string(s);
+    const std::string name = "photometric_" + tag;
     Value l = photometric_loss(g, name, h.target, w, h.sources, po);
     g.keep(l);
     h.terms.push_back({name, l});
     loss_terms.push_back(l);
-    if (s == 0) h.warped0 = w[0].image;
-    // Edge-aware smoothness of the disparity at this scale, against the image at that scale
-    // (at scale 0 with BA: the refined depth's disparity).
+    if (tag == "0") h.warped0 = w[0].image;
+    // Edge-aware smoothness of the disparity at this scale, against the image at that scale.
     const Shape& ds = g.shape(disps[s]);
     Value img = s == 0 ? h.target : L.resize("target_" + std::to_string(s), h.target, ops::Resample::Area, ds[2], ds[3]);
-    Value disp = s == 0 && ba && cfg.synthesis_refined_depth ? reciprocal(g, "ba.disparity", D_hat) : disps[s];
     // On the disparity divided by its per-image mean (Monodepth2's norm_disp): the photometric
     // term is blind to the depth's scale (the warp sees mean-normalised depth), so a smoothness
     // term on the raw disparity would be the only pull on that scale, towards disp -> 0, which
     // Adam follows at full step size however small the weight: the sigmoid saturates and the
     // depth goes flat (seen as disparity 0 everywhere after ~80 steps at lr 1e-3).
-    disp = mean_norm(g, "smoothness_" + std::to_string(s) + ".norm", disp);
-    const std::string sname = "smoothness_" + std::to_string(s);
+    disp = mean_norm(g, "smoothness_" + tag + ".norm", disp);
+    const std::string sname = "smoothness_" + tag;
     Value sl = smoothness(g, sname, disp, img, cfg.smoothness_weight / static_cast<float>(1 << s) / cfg.scales,
                           cfg.smoothness_order);
     g.keep(sl);
     h.terms.push_back({sname, sl});
     loss_terms.push_back(sl);
+  };
+  for (int s = 0; s < cfg.scales; ++s) {
+    const bool refined = s == 0 && ba && cfg.synthesis != SynthesisDepth::Network;
+    // At scale 0 with BA: the refined depth and its disparity.
+    scale_terms(s, std::to_string(s), s == 0 ? D_hat : depth[s], refined ? reciprocal(g, "ba.disparity", D_hat) : disps[s]);
+    // Both: the CNN's own depth at scale 0 too, so it gets a full-resolution signal that does
+    // not pass through the BA layer's per-pixel refinement.
+    if (refined && cfg.synthesis == SynthesisDepth::Both) scale_terms(0, "0n", depth[0], disps[0]);
   }
   Value total = total_loss(g, loss_terms);
   h.terms.push_back({"loss", total});
@@ -490,6 +514,7 @@ TrainModel::TrainModel(Device& dev, graph::ParamStore& params, const ModelConfig
   in_pairs_ = h.pairs;
   in_target_ = h.target;
   in_K_ = h.K;
+  in_pose_ = h.pose;
   in_sources_ = h.sources;
   terms = h.terms;
   disp0 = h.disp0;
@@ -506,6 +531,7 @@ void TrainModel::upload(const StepInputs& in) {
   exec_->tensor(in_target_).upload(in.target);
   for (size_t s = 0; s < in_sources_.size(); ++s) exec_->tensor(in_sources_[s]).upload(in.sources.at(s));
   exec_->tensor(in_K_).upload(in.K);
+  if (in_pose_.valid()) exec_->tensor(in_pose_).upload(in.pose);
 }
 
 // ---- inference ----

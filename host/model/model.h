@@ -27,6 +27,11 @@ enum class BAMode { Off, On, Prior };
 enum class DepthNorm { DepthMean, DispMean, None };
 const char* depth_norm_name(DepthNorm n);
 DepthNorm parse_depth_norm(const std::string& s);  // "depth" | "disp" | "none"
+// With BA, the depth of the scale-0 view synthesis: the BA-refined depth (the spec), the depth
+// CNN's own (the refined poses either way), or both, as two terms.
+enum class SynthesisDepth { Refined, Network, Both };
+const char* synthesis_depth_name(SynthesisDepth s);
+SynthesisDepth parse_synthesis_depth(const std::string& s);  // "refined" | "network" | "both"
 const char* ba_mode_name(BAMode m);
 BAMode parse_ba_mode(const std::string& s);  // "off" | "on" | "prior"
 
@@ -59,11 +64,10 @@ struct ModelConfig {
   // 0 keeps Monodepth2's random bias.
   static constexpr float kInitDepthGeometric = -1.0f;
   float init_depth = kInitDepthGeometric;
-  // With BA, whether view synthesis at scale 0 uses the BA-refined depth (the spec) or the depth
-  // CNN's own (the refined poses either way). The refined depth is free per pixel: on one batch
-  // it reaches a lower photometric error than the exact geometry while its abs_rel grows
-  // (vkdba_overfit), so the CNN learns from a target that is not the scene.
-  bool synthesis_refined_depth = true;
+  // With BA, which depth the scale-0 view synthesis uses. The refined depth is free per pixel:
+  // on one batch it reaches a lower photometric error than the exact geometry while its abs_rel
+  // grows (vkdba_overfit), so the CNN learns from a target that is not the scene.
+  SynthesisDepth synthesis = SynthesisDepth::Refined;
   float translation_scale = 0.01f;  // t = translation_scale * v
   DepthNorm depth_norm = DepthNorm::DepthMean;  // what BA and the warp see (see DepthNorm)
   int scales = 4;
@@ -73,6 +77,9 @@ struct ModelConfig {
   int smoothness_order = 1;
   ops::PhotometricLossOptions photometric = default_photometric();
   uint64_t seed = 0;
+  // Diagnostics only: the poses come from StepInputs::pose instead of the pose network (BA off),
+  // e.g. the generator's exact ones, to see how fast depth alone learns.
+  bool given_pose = false;
 
   // The depth decoder's config with the heads' bias from init_depth.
   DecoderConfig decoder_config() const;
@@ -93,6 +100,7 @@ struct StepInputs {
   std::vector<float> target;  // [B, 3, H, W] unaugmented, [0,1]
   std::vector<std::vector<float>> sources;  // S x [B, 3, H, W]
   std::vector<float> K;       // [B, 3, 3]
+  std::vector<float> pose;    // [B, S, 4, 4] target to source, only with ModelConfig::given_pose
 };
 // The loader's batch (frames [B, S+1, 3, H, W], the target in the middle) -> StepInputs.
 StepInputs make_step_inputs(const data::Batch& b, const ModelConfig& cfg);
@@ -119,7 +127,7 @@ class TrainModel {
   ModelConfig cfg_;
   std::unique_ptr<graph::Graph> graph_;
   std::unique_ptr<graph::Executor> exec_;
-  graph::Value in_frames_, in_pairs_, in_target_, in_K_;
+  graph::Value in_frames_, in_pairs_, in_target_, in_K_, in_pose_;
   std::vector<graph::Value> in_sources_;
 };
 

@@ -41,7 +41,7 @@ std::vector<Value> depth_decoder(Layers& L, const std::string& prefix, const std
                                  int64_t W, const DecoderConfig& cfg) {
   const std::string p = prefix + ".";
   std::vector<Value> disps(4);
-  Value x = feats.at(4);
+  Value x = feats.at(4), coarse_logit;
   for (int i = 4; i >= 0; --i) {
     const std::string up = p + "upconv_" + std::to_string(i);
     x = conv_block(L, up + "_0", x, cfg.ch[i], cfg.batchnorm);
@@ -52,8 +52,15 @@ std::vector<Value> depth_decoder(Layers& L, const std::string& prefix, const std
     x = conv_block(L, up + "_1", x, cfg.ch[i], cfg.batchnorm);
     if (i < 4) {
       const std::string d = p + "dispconv_" + std::to_string(i);
-      disps[i] = L.act(d + ".sigmoid", L.conv(d, x, 1, 3, 1, true, true, Init::TorchDefault, cfg.head_bias),
-                       Activation::Sigmoid);
+      const bool residual = cfg.residual_heads && i < 3;
+      // A residual head starts at zero bias: the sum starts where the coarsest head does.
+      Value logit = L.conv(d, x, 1, 3, 1, true, true, Init::TorchDefault, residual ? std::optional<float>(0.0f) : cfg.head_bias);
+      if (residual) {
+        const Shape& ls = L.shape(logit);
+        logit = L.add(d + ".residual", logit, L.resize(d + ".coarse", coarse_logit, Resample::Bilinear, ls[2], ls[3]));
+      }
+      coarse_logit = logit;
+      disps[i] = L.act(d + ".sigmoid", logit, Activation::Sigmoid);
     }
   }
   return disps;

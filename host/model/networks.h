@@ -29,6 +29,10 @@ struct DecoderConfig {
   bool batchnorm = false;  // BN after each decoder conv but the disparity heads
   // The disparity heads' initial bias (the sigmoid's logit); unset: PyTorch's random init.
   std::optional<float> head_bias;
+  // Residual heads: each finer head's logit adds to the bilinear upsampling of the next coarser
+  // one's, so the finest disparity (the one evaluated) inherits what the coarse heads learn
+  // first, and its own head only corrects. Off: Monodepth2's independent heads.
+  bool residual_heads = false;
 };
 
 // feats: the encoder's five maps; H, W: the input size. Returns the sigmoid disparities at
