@@ -1,5 +1,5 @@
 // vkdba: the main command. With no arguments it generates a small dataset (once, cached),
-// trains the cpu preset for a few minutes, evaluates depth and pose on the generated test
+// trains the cpu preset for 20 epochs, evaluates depth and pose on the generated test
 // split and writes a report. Subcommands: all (the default), train, eval, infer.
 #include <Eigen/LU>
 #include <opencv2/imgproc.hpp>
