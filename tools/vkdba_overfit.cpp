@@ -304,14 +304,13 @@ int main(int argc, char** argv) {
     if (!loader.next(b)) fail("the training split ", ds.train_split, " has no batch");
     auto in = model::make_step_inputs(b, tc.model);
     if (exactpose) {
-      const int S = tc.model.sources, mid = b.S / 2;
+      // [B, S, 4, 4]: the sources in time order around the target, as the loader gives them.
+      const int mid = b.S / 2;
       for (int bi = 0; bi < b.B; ++bi)
-        for (int k = 0, f = 0; f < b.S; ++f) {
+        for (int f = 0; f < b.S; ++f) {
           if (f == mid) continue;
           const Eigen::Matrix4d T = exact_pose(ds.root, b.ids[bi], f - mid);
           for (int e = 0; e < 16; ++e) in.pose.push_back(static_cast<float>(T(e / 4, e % 4)));
-          ++k;
-          (void)S;
         }
     }
     std::printf("identity min-L1 over sources: %.5f (x0.15 + SSIM share in the loss)\n", identity_l1(in));
