@@ -3,6 +3,7 @@
 // statistics); (2) one training step of the full model (BA on) at tiny sizes, whose parameter
 // gradients match central finite differences of the loss.
 #include <Eigen/Dense>
+#include <array>
 #include <cmath>
 #include <functional>
 
@@ -39,6 +40,27 @@ static std::vector<float> sin_weights(int64_t n, int k) {
   std::vector<float> w(n);
   for (int64_t i = 0; i < n; ++i) w[i] = static_cast<float>(std::sin(0.37 * i + k));
   return w;
+}
+
+// The options' names read back to the same value; a bad one names the option and its choices.
+TEST(ModelOptions, NamesRoundTrip) {
+  for (BAMode m : {BAMode::Off, BAMode::On, BAMode::Prior}) EXPECT_EQ(parse_ba_mode(ba_mode_name(m)), m);
+  for (SynthesisDepth d : {SynthesisDepth::Refined, SynthesisDepth::Network, SynthesisDepth::Both})
+    EXPECT_EQ(parse_synthesis_depth(synthesis_depth_name(d)), d);
+  for (DepthNorm n : {DepthNorm::DepthMean, DepthNorm::DispMean, DepthNorm::None})
+    EXPECT_EQ(parse_depth_norm(depth_norm_name(n)), n);
+  try {
+    parse_ba_mode("of");
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "--ba takes off, on or prior, not 'of'");
+  }
+  try {
+    choice("--decoder-bn", "yes", std::array{"off", "on"});
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "--decoder-bn takes off or on, not 'yes'");
+  }
 }
 
 TEST_F(ModelTest, NetworksMatchPyTorch) {

@@ -1,6 +1,7 @@
 // vkdba: the main command. With no arguments it generates a small dataset (once, cached),
 // trains the cpu preset for 20 epochs, evaluates depth and pose on the generated test
 // split and writes a report. Subcommands: all (the default), train, eval, infer.
+#include <array>
 #include <Eigen/LU>
 #include <opencv2/imgproc.hpp>
 
@@ -162,11 +163,8 @@ static model::ModelConfig model_config(const Args& a) {
   m.smoothness_order = a.smoothness_order;
   m.smoothness_weight = static_cast<float>(a.smoothness_weight);
   m.synthesis = model::parse_synthesis_depth(a.synthesis_depth);
-  if (a.decoder_bn != "on" && a.decoder_bn != "off") fail("--decoder-bn takes on or off, not '", a.decoder_bn, "'");
-  m.decoder.batchnorm = a.decoder_bn == "on";
-  if (a.disp_heads != "independent" && a.disp_heads != "residual")
-    fail("--disp-heads takes independent or residual, not '", a.disp_heads, "'");
-  m.decoder.residual_heads = a.disp_heads == "residual";
+  m.decoder.batchnorm = choice("--decoder-bn", a.decoder_bn, std::array{"off", "on"}) == 1;
+  m.decoder.residual_heads = choice("--disp-heads", a.disp_heads, std::array{"independent", "residual"}) == 1;
   m.translation_scale = static_cast<float>(a.translation_scale);
   m.depth_norm = model::parse_depth_norm(a.depth_norm);
   if (a.ba_iterations > 0) m.ba_options.iterations = a.ba_iterations;

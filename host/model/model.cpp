@@ -1,5 +1,6 @@
 #include "host/model/model.h"
 
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <sstream>
@@ -18,36 +19,21 @@ namespace vkdba::model {
 using graph::Ctx;
 using graph::NodeSpec;
 
-const char* ba_mode_name(BAMode m) { return m == BAMode::Off ? "off" : m == BAMode::On ? "on" : "prior"; }
+// Each option's names in its enum's order.
+constexpr std::array<const char*, 3> kBAModes = {"off", "on", "prior"};
+constexpr std::array<const char*, 3> kSynthesisDepths = {"refined", "network", "both"};
+constexpr std::array<const char*, 3> kDepthNorms = {"depth", "disp", "none"};
 
-BAMode parse_ba_mode(const std::string& s) {
-  if (s == "off") return BAMode::Off;
-  if (s == "on") return BAMode::On;
-  if (s == "prior") return BAMode::Prior;
-  fail("--ba takes off, on or prior, not '", s, "'");
-}
+const char* ba_mode_name(BAMode m) { return kBAModes[static_cast<size_t>(m)]; }
+BAMode parse_ba_mode(const std::string& s) { return static_cast<BAMode>(choice("--ba", s, kBAModes)); }
 
-const char* synthesis_depth_name(SynthesisDepth s) {
-  return s == SynthesisDepth::Refined ? "refined" : s == SynthesisDepth::Network ? "network" : "both";
-}
-
+const char* synthesis_depth_name(SynthesisDepth s) { return kSynthesisDepths[static_cast<size_t>(s)]; }
 SynthesisDepth parse_synthesis_depth(const std::string& s) {
-  if (s == "refined") return SynthesisDepth::Refined;
-  if (s == "network") return SynthesisDepth::Network;
-  if (s == "both") return SynthesisDepth::Both;
-  fail("--synthesis-depth takes refined, network or both, not '", s, "'");
+  return static_cast<SynthesisDepth>(choice("--synthesis-depth", s, kSynthesisDepths));
 }
 
-const char* depth_norm_name(DepthNorm n) {
-  return n == DepthNorm::DepthMean ? "depth" : n == DepthNorm::DispMean ? "disp" : "none";
-}
-
-DepthNorm parse_depth_norm(const std::string& s) {
-  if (s == "depth") return DepthNorm::DepthMean;
-  if (s == "disp") return DepthNorm::DispMean;
-  if (s == "none") return DepthNorm::None;
-  fail("--depth-norm takes depth, disp or none, not '", s, "'");
-}
+const char* depth_norm_name(DepthNorm n) { return kDepthNorms[static_cast<size_t>(n)]; }
+DepthNorm parse_depth_norm(const std::string& s) { return static_cast<DepthNorm>(choice("--depth-norm", s, kDepthNorms)); }
 
 ModelConfig preset_config(const std::string& name) {
   ModelConfig c;
