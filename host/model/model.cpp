@@ -403,7 +403,8 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   const int F = ba ? S + 1 : 1;
   TrainHandles h;
   h.frames = g.input("frames", {B * F, 3, H, W});
-  h.pairs = g.input("pairs", {B * S, 6, H, W});
+  // Given poses replace the pose network, so its image pairs are not an input then.
+  if (!cfg.given_pose) h.pairs = g.input("pairs", {B * S, 6, H, W});
   h.target = g.input("target", {B, 3, H, W});
   for (int s = 0; s < S; ++s) h.sources.push_back(g.input("source_" + std::to_string(s), {B, 3, H, W}));
   h.K = g.input("K", {B, 3, 3});
@@ -513,7 +514,7 @@ TrainModel::TrainModel(Device& dev, graph::ParamStore& params, const ModelConfig
 
 void TrainModel::upload(const StepInputs& in) {
   exec_->tensor(in_frames_).upload(in.frames);
-  exec_->tensor(in_pairs_).upload(in.pairs);
+  if (in_pairs_.valid()) exec_->tensor(in_pairs_).upload(in.pairs);
   exec_->tensor(in_target_).upload(in.target);
   for (size_t s = 0; s < in_sources_.size(); ++s) exec_->tensor(in_sources_[s]).upload(in.sources.at(s));
   exec_->tensor(in_K_).upload(in.K);
