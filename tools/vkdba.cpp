@@ -67,13 +67,14 @@ options:
   --check-ops          check every op's output for NaN/Inf each step (slow; for debugging)
   --ba-iterations N    BA iterations per level
   --max-images N       evaluate only the first N test images
+  --test-split FILE    evaluate depth on this split list (default: the dataset's test_files.txt)
   --out DIR            output folder (infer)
   --no-progress        no progress bars
   -h, --help           this text
 )";
 
 struct Args {
-  std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out;
+  std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out, test_split;
   int64_t steps = 0, profile_step = -1, max_images = -1;
   double minutes = -1, lr = 2e-4, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
          init_depth = model::ModelConfig::kInitDepthGeometric;
@@ -137,6 +138,7 @@ static Args parse(int argc, char** argv) {
       else if (f == "--profile-step") a.profile_step = std::stoll(value("--profile-step"));
       else if (f == "--ba-iterations") a.ba_iterations = std::stoi(value("--ba-iterations"));
       else if (f == "--max-images") a.max_images = std::stoll(value("--max-images"));
+      else if (f == "--test-split") a.test_split = value("--test-split");
       else if (f == "--resume") a.resume = true;
       else if (f == "--check-ops") a.check_ops = true;
       else if (f == "--no-progress") a.progress = false;
@@ -258,11 +260,12 @@ static EvalOutcome evaluate(Device& dev, graph::ParamStore& params, const model:
     auto d = net.run({to_planes(rgb, m.height, m.width)});
     return cv::Mat(m.height, m.width, CV_32F, d[0].data()).clone();
   };
-  e.depth = eval::evaluate_depth_split(ds.root, ds.test_split, predict, so);
+  const std::string split = a.test_split.empty() ? ds.test_split : a.test_split;
+  e.depth = eval::evaluate_depth_split(ds.root, split, predict, so);
   // The baseline the model must beat: a flat depth map (after the same median scaling).
   so.on_frame = nullptr;
   so.progress = false;
-  e.flat = eval::evaluate_depth_split(ds.root, ds.test_split,
+  e.flat = eval::evaluate_depth_split(ds.root, split,
                                       [&](const cv::Mat&) { return cv::Mat(m.height, m.width, CV_32F, cv::Scalar(10.0f)); }, so);
   evaluate_pose_only(dev, params, m, ds, a.progress, &e.pose);
   if (m.ba != model::BAMode::Off) e.pose_network_ate = evaluate_pose_only(dev, params, m, ds, false, nullptr, true);
