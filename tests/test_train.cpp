@@ -127,3 +127,44 @@ TEST_F(TrainTest, NonFiniteStopsNamingStepAndOp) {
   EXPECT_EQ(f.metadata.at("state.step"), "2");
   for (float v : f.get("depth.dispconv_0.weight").data) ASSERT_TRUE(std::isfinite(v));
 }
+
+// Monodepth2's step schedule: the rate is multiplied by the factor at each N-epoch boundary,
+// once, also when a run stops at the boundary and is resumed.
+TEST_F(TrainTest, LearningRateStepsAtEpochBoundariesAndSurvivesResume) {
+  fs::remove_all(root() / "lr");
+  fs::remove_all(root() / "lr2");
+  auto with_steps = [&](const std::string& run, int64_t steps) {
+    auto c = config(run, steps);
+    c.epochs = 3;
+    c.lr_step_epochs = 1;
+    c.lr_step_factor = 0.1f;
+    return c;
+  };
+  const float lr0 = config("x", 1).lr;
+  {
+    train::Trainer t(dev, with_steps("lr", 0));  // all 3 epochs
+    t.run();
+  }
+  std::vector<double> lr_of_step{0};
+  int64_t epoch0_steps = 0;
+  for (auto& j : eval::read_json_lines((root() / "lr" / "log.jsonl").string())) {
+    if (!j.contains("loss")) continue;
+    const int epoch = j["epoch"].get<int>();
+    EXPECT_NEAR(j["lr"].get<double>(), lr0 * std::pow(0.1, epoch), 1e-3 * lr0 * std::pow(0.1, epoch))
+        << "step " << j["step"] << " of epoch " << epoch;
+    if (epoch == 0) ++epoch0_steps;
+    lr_of_step.push_back(j["lr"].get<double>());
+  }
+  ASSERT_GE(epoch0_steps, 1);
+  ASSERT_EQ(static_cast<int64_t>(lr_of_step.size()), 3 * epoch0_steps + 1) << "three epochs of equal length";
+  // Stop exactly at the end of epoch 0, resume for one step: that step has the rate stepped once.
+  {
+    train::Trainer t(dev, with_steps("lr2", epoch0_steps));
+    t.run();
+  }
+  auto c = with_steps("lr2", epoch0_steps + 1);
+  c.resume = true;
+  train::Trainer t(dev, c);
+  t.run();
+  EXPECT_NEAR(t.state().lr, lr_of_step[epoch0_steps + 1], 1e-6 * lr0);
+}

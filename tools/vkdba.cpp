@@ -45,6 +45,9 @@ options:
   --epochs N           stop after N epochs (default 20, Monodepth2's: 1000 steps on the default data)
   --batch N            batch size (default 4)
   --lr X               Adam learning rate (default 2e-4)
+  --lr-step-epochs N   multiply the learning rate by --lr-step-factor every N epochs
+                       (default 15, Monodepth2's schedule; 0: off)
+  --lr-step-factor X   (default 0.1)
   --pose-lr-scale X    the pose networks' learning rate is lr times X (default 1)
   --max-depth X        depth of disparity 0 (default 100, Monodepth2's)
   --synthesis-depth refined|network|both  depth the scale-0 view synthesis uses with BA (default refined)
@@ -76,12 +79,12 @@ options:
 struct Args {
   std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out, test_split;
   int64_t steps = 0, profile_step = -1, max_images = -1;
-  double minutes = -1, lr = 2e-4, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
+  double minutes = -1, lr = 2e-4, lr_step_factor = 0.1, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
          init_depth = model::ModelConfig::kInitDepthGeometric;
   std::string depth_norm = "depth", synthesis_depth = "refined";
   int smoothness_order = 1;
   double smoothness_weight = 1e-3;
-  int epochs = 20, batch = 4, checkpoint_every = 100, picture_every = 100, val_every = 200, ba_iterations = 0;
+  int epochs = 20, lr_step_epochs = 15, batch = 4, checkpoint_every = 100, picture_every = 100, val_every = 200, ba_iterations = 0;
   uint64_t seed = 0;
   int64_t data_seed = -1;
   int frame_stride = 1;
@@ -119,6 +122,8 @@ static Args parse(int argc, char** argv) {
       else if (f == "--epochs") a.epochs = std::stoi(value("--epochs"));
       else if (f == "--batch") a.batch = std::stoi(value("--batch"));
       else if (f == "--lr") a.lr = std::stod(value("--lr"));
+      else if (f == "--lr-step-epochs") a.lr_step_epochs = std::stoi(value("--lr-step-epochs"));
+      else if (f == "--lr-step-factor") a.lr_step_factor = std::stod(value("--lr-step-factor"));
       else if (f == "--max-depth") a.max_depth = std::stod(value("--max-depth"));
       else if (f == "--synthesis-depth") a.synthesis_depth = value("--synthesis-depth");
       else if (f == "--smoothness-order") a.smoothness_order = std::stoi(value("--smoothness-order"));
@@ -317,6 +322,8 @@ static int run(const Args& a) {
     tc.minutes = a.minutes;
     tc.epochs = a.epochs;
     tc.lr = static_cast<float>(a.lr);
+    tc.lr_step_epochs = a.lr_step_epochs;
+    tc.lr_step_factor = static_cast<float>(a.lr_step_factor);
     tc.pose_lr_scale = static_cast<float>(a.pose_lr_scale);
     tc.seed = a.seed;
     tc.resume = a.resume;

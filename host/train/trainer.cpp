@@ -317,6 +317,15 @@ TrainSummary Trainer::run() {
     if (!done()) {
       ++st_.epoch;
       st_.batch_in_epoch = 0;
+      // At the epoch boundary, once: a resume inside the next epoch restores the stepped rate.
+      if (cfg_.lr_step_epochs > 0 && st_.epoch % cfg_.lr_step_epochs == 0 && st_.epoch < cfg_.epochs) {
+        st_.lr *= cfg_.lr_step_factor;
+        nlohmann::json v;
+        v["step"] = st_.step;
+        v["epoch"] = st_.epoch;
+        v["lr_stepped_to"] = st_.lr;
+        log << v.dump() << "\n";
+      }
     }
   }
   if (bar) bar->finish();

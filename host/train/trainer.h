@@ -1,6 +1,6 @@
 #pragma once
 // The trainer: Adam over the flat parameters, epochs over the loader's snippets, validation
-// with learning-rate halving on plateaus, atomic checkpoints every N steps and at the end
+// with learning-rate halving on plateaus and Monodepth2's step decay, atomic checkpoints every N steps and at the end
 // (--resume continues where it stopped), a progress bar, a JSON-lines log of every loss term,
 // pictures (input / disparity / warped source), a profiler capture of one chosen step, and a
 // guard that stops on a non-finite loss or gradient naming the step and the first op at fault.
@@ -38,6 +38,11 @@ struct TrainConfig {
   int val_batches = 4;
   int plateau_patience = 2;  // validations without improvement before halving the learning rate
   float lr_factor = 0.5f;
+  // Monodepth2's step schedule: the learning rate is multiplied by lr_step_factor after every
+  // lr_step_epochs epochs (its 15 of 20, x0.1), so the last epochs settle instead of the final
+  // weights being wherever the full-rate noise left them (0 epochs: off).
+  int lr_step_epochs = 15;
+  float lr_step_factor = 0.1f;
   int checkpoint_every = 100;
   int picture_every = 100;   // 0: none
   bool resume = false;
