@@ -71,6 +71,8 @@ options:
   --ba-iterations N    BA iterations per level
   --max-images N       evaluate only the first N test images
   --test-split FILE    evaluate depth on this split list (default: the dataset's test_files.txt)
+  --depth-head N       eval/infer: depth from disparity head N, upsampled (default 0, the model's
+                       output; 1-3 are the coarser heads: a diagnostic of which head learns)
   --out DIR            output folder (infer)
   --no-progress        no progress bars
   -h, --help           this text
@@ -79,6 +81,7 @@ options:
 struct Args {
   std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out, test_split;
   int64_t steps = 0, profile_step = -1, max_images = -1;
+  int depth_head = 0;
   double minutes = -1, lr = 2e-4, lr_step_factor = 0.1, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
          init_depth = model::ModelConfig::kInitDepthGeometric;
   std::string depth_norm = "depth", synthesis_depth = "refined";
@@ -144,6 +147,7 @@ static Args parse(int argc, char** argv) {
       else if (f == "--ba-iterations") a.ba_iterations = std::stoi(value("--ba-iterations"));
       else if (f == "--max-images") a.max_images = std::stoll(value("--max-images"));
       else if (f == "--test-split") a.test_split = value("--test-split");
+      else if (f == "--depth-head") a.depth_head = std::stoi(value("--depth-head"));
       else if (f == "--resume") a.resume = true;
       else if (f == "--check-ops") a.check_ops = true;
       else if (f == "--no-progress") a.progress = false;
@@ -254,7 +258,7 @@ static double evaluate_pose_only(Device& dev, graph::ParamStore& params, model::
 static EvalOutcome evaluate(Device& dev, graph::ParamStore& params, const model::ModelConfig& m,
                             const data::GeneratedDataset& ds, const Args& a) {
   EvalOutcome e;
-  model::DepthInference net(dev, params, m, 1);
+  model::DepthInference net(dev, params, m, 1, a.depth_head);
   eval::SplitEvalOptions so;
   so.max_images = a.max_images;
   so.progress = a.progress;
@@ -289,7 +293,7 @@ static int run(const Args& a) {
     model::register_parameters(params, m);
     params.allocate(dev);
     train::load_weights((fs::path(a.run) / "checkpoint.safetensors").string(), params, m.to_metadata());
-    model::DepthInference net(dev, params, m, 1);
+    model::DepthInference net(dev, params, m, 1, a.depth_head);
     eval::InferOptions io;
     io.out_dir = a.out;
     io.batch_size = 1;
@@ -360,13 +364,14 @@ static int run(const Args& a) {
   if (init_model_ate >= 0) ej["pose_init_ate_with_ba"] = init_model_ate;
   if (e.pose_network_ate >= 0) ej["pose_network_ate"] = e.pose_network_ate;
   ej["config"] = m.to_metadata();
+  if (a.depth_head != 0) ej["depth_head"] = a.depth_head;
   if (sum.steps > 0) {
     ej["train"] = {{"steps", sum.steps}, {"mean_step_ms", sum.mean_step_ms},
                    {"peak_activation_bytes", sum.peak_activation_bytes}, {"param_bytes", sum.param_bytes}};
   }
   std::ofstream(fs::path(a.run) / "eval.json") << ej.dump(2) << "\n";
-  std::printf("depth abs_rel %.4f (flat depth map: %.4f), a1 %.3f\n", e.depth.mean.abs_rel, e.flat.mean.abs_rel,
-              e.depth.mean.a1);
+  std::printf("depth abs_rel %.4f (flat depth map: %.4f), a1 %.3f%s\n", e.depth.mean.abs_rel, e.flat.mean.abs_rel,
+              e.depth.mean.a1, a.depth_head ? (" (disparity head " + std::to_string(a.depth_head) + ")").c_str() : "");
   for (auto& p : e.pose)
     std::printf("pose ATE on sequence %s: %.4f +- %.4f%s%s\n", p.sequence.c_str(), p.ate.mean, p.ate.std,
                 m.ba != model::BAMode::Off ? " (BA-refined)" : "",

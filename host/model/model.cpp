@@ -523,15 +523,17 @@ void TrainModel::upload(const StepInputs& in) {
 
 // ---- inference ----
 
-DepthInference::DepthInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch)
+DepthInference::DepthInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch, int head)
     : dev_(dev), cfg_(cfg), batch_(batch) {
+  if (head < 0 || head >= cfg.scales) fail("depth head ", head, " does not exist: the model has heads 0 to ", cfg.scales - 1);
   if (!params.allocated()) register_parameters(params, cfg);
   graph_ = std::make_unique<Graph>(params);
   Layers L(*graph_, cfg.seed, false);
   in_ = graph_->input("image", {batch, 3, cfg.height, cfg.width});
   auto enc = resnet18_encoder(L, "encoder", in_, cfg.encoder);
   auto disps = depth_decoder(L, "depth", enc, cfg.height, cfg.width, cfg.decoder_config());
-  depth_ = disp_to_depth(*graph_, "depth_0.from_disp", disps[0], cfg.min_depth, cfg.max_depth);
+  Value d = head == 0 ? disps[0] : L.resize("depth_head.up", disps[head], ops::Resample::Bilinear, cfg.height, cfg.width);
+  depth_ = disp_to_depth(*graph_, "depth_0.from_disp", d, cfg.min_depth, cfg.max_depth);
   graph_->keep(depth_);
   graph::ExecutorOptions eo;
   eo.backward = false;

@@ -134,7 +134,9 @@ class TrainModel {
 // Forward-only graphs for evaluation (batch-norm in evaluation mode), sharing the parameters.
 class DepthInference {
  public:
-  DepthInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch);
+  // head: which disparity head gives the depth (0, the finest, is the model's output; a coarser
+  // one is upsampled bilinearly to the input size as in training: a diagnostic of which learns).
+  DepthInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch, int head = 0);
   // images: n <= batch RGB [3,H,W] in [0,1] at the config's size -> depth maps [H*W] (metres up
   // to the monocular scale).
   std::vector<std::vector<float>> run(const std::vector<std::vector<float>>& images);
