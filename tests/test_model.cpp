@@ -366,3 +366,29 @@ TEST_F(ModelTest, PoseInferenceWithBA) {
   }
   EXPECT_GT(moved, 1e-4) << "the BA layer did not change the pose network's pose";
 }
+
+// Depth from a coarser head (the diagnostic of eval --depth-head): finite, in the depth range,
+// not the finest head's; a head the model lacks is refused naming it.
+TEST_F(ModelTest, DepthInferenceFromEachHead) {
+  ModelConfig cfg = preset_config("tiny");
+  ParamStore ps;
+  register_parameters(ps, cfg);
+  ps.allocate(dev);
+  const auto img = pattern(1, cfg.height, cfg.width, 0.0, 5);
+  DepthInference h0(dev, ps, cfg, 1, 0), h1(dev, ps, cfg, 1, 1);
+  const auto d0 = h0.run({img})[0], d1 = h1.run({img})[0];
+  ASSERT_EQ(d0.size(), d1.size());
+  double diff = 0;
+  for (size_t i = 0; i < d1.size(); ++i) {
+    ASSERT_GE(d1[i], cfg.min_depth * 0.999f);
+    ASSERT_LE(d1[i], cfg.max_depth * 1.001f);
+    diff += std::abs(d1[i] - d0[i]);
+  }
+  EXPECT_GT(diff / d1.size(), 1e-4 * cfg.min_depth) << "head 1 gave head 0's depth";
+  try {
+    DepthInference bad(dev, ps, cfg, 1, cfg.scales);
+    FAIL() << "head " << cfg.scales << " was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("depth head " + std::to_string(cfg.scales)), std::string::npos) << e.what();
+  }
+}
