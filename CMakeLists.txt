@@ -109,3 +109,6 @@ add_test(NAME shader_error_names_file_and_line
                  ${CMAKE_SOURCE_DIR}/tests/data/broken_shader.comp)
 set_tests_properties(shader_error_names_file_and_line PROPERTIES
                      PASS_REGULAR_EXPRESSION "broken_shader.comp:5: 'undeclared_variable'")
+
+# The command line: a run folder's saved options make eval need only --run.
+add_test(NAME cli_run_options COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_run_options.sh $<TARGET_FILE:vkdba>)

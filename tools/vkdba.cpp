@@ -1,6 +1,7 @@
 // vkdba: the main command. With no arguments it generates a small dataset (once, cached),
 // trains the cpu preset for 20 epochs, evaluates depth and pose on the generated test
 // split and writes a report. Subcommands: all (the default), train, eval, infer.
+#include <algorithm>
 #include <array>
 #include <Eigen/LU>
 #include <opencv2/imgproc.hpp>
@@ -94,7 +95,17 @@ struct Args {
   std::string decoder_bn = "off", disp_heads = "independent";
   bool resume = false, check_ops = false, progress = true;
   std::vector<std::string> inputs;
+  std::vector<std::pair<std::string, std::string>> run_options;  // the kRunFlags given, in order
 };
+
+// The options that define a run's model, data and schedule. Training saves the ones given in the
+// run folder (options.txt), so eval, infer and --resume need only --run; options given on
+// their command line override the saved ones (and a checkpoint of another model is refused).
+constexpr std::array<const char*, 22> kRunFlags = {
+    "--data", "--preset", "--ba", "--batch", "--epochs", "--lr", "--lr-step-epochs", "--lr-step-factor",
+    "--pose-lr-scale", "--max-depth", "--synthesis-depth", "--smoothness-order", "--smoothness-weight",
+    "--init-depth", "--depth-norm", "--translation-scale", "--seed", "--frame-stride", "--data-seed",
+    "--decoder-bn", "--disp-heads", "--ba-iterations"};
 
 static Args parse(int argc, char** argv) {
   Args a;
@@ -111,6 +122,8 @@ static Args parse(int argc, char** argv) {
   };
   for (; i < argc; ++i) {
     const std::string f = argv[i];
+    if (std::find(kRunFlags.begin(), kRunFlags.end(), f) != kRunFlags.end() && i + 1 < argc)
+      a.run_options.push_back({f, argv[i + 1]});
     try {
       if (f == "-h" || f == "--help") {
         std::cout << kHelp;
@@ -395,9 +408,58 @@ static int run(const Args& a) {
   return 0;
 }
 
+static fs::path options_path(const Args& a) { return fs::path(a.run) / "options.txt"; }
+
+// Training: the run's options, one "flag value" per line (written to a temporary file, renamed).
+static void save_run_options(const Args& a) {
+  fs::create_directories(a.run);
+  const fs::path p = options_path(a), tmp = p.string() + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    for (auto& [f, v] : a.run_options) out << f << " " << v << "\n";
+    if (!out) fail("cannot write ", tmp.string());
+  }
+  fs::rename(tmp, p);
+}
+
+// Eval, infer, resume: the saved options first, then the command line's, which win.
+static Args with_saved_options(int argc, char** argv, const Args& a) {
+  const fs::path p = options_path(a);
+  std::ifstream in(p);
+  if (!in) return a;
+  std::vector<std::string> args{argv[0]};
+  int first = 1;
+  if (argc > 1 && argv[1][0] != '-') {
+    args.push_back(argv[1]);
+    first = 2;
+  }
+  std::string line, shown;
+  for (int n = 1; std::getline(in, line); ++n) {
+    if (line.empty()) continue;
+    const size_t sp = line.find(' ');
+    const std::string f = line.substr(0, sp);
+    if (sp == std::string::npos || std::find(kRunFlags.begin(), kRunFlags.end(), f) == kRunFlags.end())
+      fail(p.string(), " line ", n, ": expected '<option> <value>' with one of the run's options, got '", line, "'");
+    const bool overridden = std::any_of(a.run_options.begin(), a.run_options.end(), [&](auto& o) { return o.first == f; });
+    if (overridden) continue;
+    args.push_back(f);
+    args.push_back(line.substr(sp + 1));
+    shown += " " + f + " " + line.substr(sp + 1);
+  }
+  if (shown.empty()) return a;
+  std::fprintf(stderr, "vkdba: the run's options (%s):%s\n", p.string().c_str(), shown.c_str());
+  for (int i = first; i < argc; ++i) args.push_back(argv[i]);
+  std::vector<char*> av;
+  for (auto& s : args) av.push_back(s.data());
+  return parse(static_cast<int>(av.size()), av.data());
+}
+
 int main(int argc, char** argv) {
   try {
-    return run(parse(argc, argv));
+    Args a = parse(argc, argv);
+    if (a.command == "eval" || a.command == "infer" || a.resume) a = with_saved_options(argc, argv, a);
+    else if (a.command == "all" || a.command == "train") save_run_options(a);
+    return run(a);
   } catch (const Error& e) {
     std::fprintf(stderr, "vkdba: %s\n", e.what());
     return 1;
