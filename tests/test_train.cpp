@@ -140,7 +140,7 @@ TEST_F(TrainTest, LearningRateStepsAtEpochBoundariesAndSurvivesResume) {
     c.lr_step_factor = 0.1f;
     return c;
   };
-  const float lr0 = config("x", 1).lr;
+  const float lr0 = train::TrainConfig{}.lr;
   {
     train::Trainer t(dev, with_steps("lr", 0));  // all 3 epochs
     t.run();
