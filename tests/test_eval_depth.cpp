@@ -222,3 +222,37 @@ TEST(EvalDepth, TableAndJson) {
   std::string md = format_depth_markdown(r);
   EXPECT_NE(md.find("| abs_rel |"), std::string::npos) << md;
 }
+
+// Flip post-processing: the mean disparity in the middle, the mirrored image's prediction alone
+// at the left border, the image's own at the right, a linear ramp between (21 columns: u = x/20).
+TEST(EvalDepth, FlipPostProcessing) {
+  const int w = 21;
+  cv::Mat own(2, w, CV_32F, cv::Scalar(2.0f)), mirrored(2, w, CV_32F, cv::Scalar(8.0f));
+  cv::Mat pp = flip_post_process(own, mirrored);
+  ASSERT_EQ(pp.size(), own.size());
+  EXPECT_NEAR(pp.at<float>(1, 0), 8.0f, 1e-5);       // u = 0: the mirrored prediction
+  EXPECT_NEAR(pp.at<float>(1, 1), 8.0f, 1e-5);       // u = 0.05: still all of it
+  EXPECT_NEAR(pp.at<float>(0, w - 1), 2.0f, 1e-5);   // u = 1: the image's own
+  EXPECT_NEAR(pp.at<float>(0, 10), 1.0 / (0.5 / 2 + 0.5 / 8), 1e-5);  // the mean disparity
+  // u = 0.075: half way along the ramp, weight 0.5 on the mirrored one, 0.25 + 0.25 mean.
+  const double u = 0.075, left = 1.0 - 20.0 * (u - 0.05);
+  cv::Mat ramp(1, 41, CV_32F, cv::Scalar(2.0f)), ramp_m(1, 41, CV_32F, cv::Scalar(8.0f));
+  const double expect = 1.0 / (left / 8 + (1 - left) * 0.5 * (1.0 / 2 + 1.0 / 8));
+  EXPECT_NEAR(flip_post_process(ramp, ramp_m).at<float>(0, 3), expect, 1e-5);
+  // A mirror-consistent prediction (the mirrored image's is the mirror of the image's) is unchanged.
+  cv::Mat d(3, 16, CV_32F), dm;
+  for (int y = 0; y < 3; ++y)
+    for (int x = 0; x < 16; ++x) d.at<float>(y, x) = 1.0f + 0.5f * x + y;
+  cv::flip(d, dm, 1);
+  cv::Mat same = flip_post_process(d, dm);
+  for (int y = 0; y < 3; ++y)
+    for (int x = 0; x < 16; ++x) EXPECT_NEAR(same.at<float>(y, x), d.at<float>(y, x), 1e-5) << y << "," << x;
+  EXPECT_THROW(flip_post_process(own, cv::Mat(2, w - 1, CV_32F, cv::Scalar(1.0f))), vkdba::Error);
+  mirrored.at<float>(1, 3) = 0;
+  try {
+    flip_post_process(own, mirrored);
+    FAIL() << "expected an error";
+  } catch (const vkdba::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("not positive"), std::string::npos) << e.what();
+  }
+}

@@ -74,6 +74,8 @@ options:
   --test-split FILE    evaluate depth on this split list (default: the dataset's test_files.txt)
   --depth-head N       eval/infer: depth from disparity head N, upsampled (default 0, the model's
                        output; 1-3 are the coarser heads: a diagnostic of which head learns)
+  --post-process       eval/infer: Monodepth's flip post-processing (the mean disparity of the image's
+                       and the mirrored image's predictions; the field's "pp" rows)
   --out DIR            output folder (infer)
   --no-progress        no progress bars
   -h, --help           this text
@@ -93,7 +95,7 @@ struct Args {
   int64_t data_seed = -1;
   int frame_stride = 1;
   std::string decoder_bn = "off", disp_heads = "independent";
-  bool resume = false, check_ops = false, progress = true;
+  bool resume = false, check_ops = false, progress = true, post_process = false;
   std::vector<std::string> inputs;
   std::vector<std::pair<std::string, std::string>> run_options;  // the kRunFlags given, in order
 };
@@ -161,6 +163,7 @@ static Args parse(int argc, char** argv) {
       else if (f == "--max-images") a.max_images = std::stoll(value("--max-images"));
       else if (f == "--test-split") a.test_split = value("--test-split");
       else if (f == "--depth-head") a.depth_head = std::stoi(value("--depth-head"));
+      else if (f == "--post-process") a.post_process = true;
       else if (f == "--resume") a.resume = true;
       else if (f == "--check-ops") a.check_ops = true;
       else if (f == "--no-progress") a.progress = false;
@@ -268,6 +271,17 @@ static double evaluate_pose_only(Device& dev, graph::ParamStore& params, model::
   return ds.odometry_sequences.empty() ? 0 : sum / ds.odometry_sequences.size();
 }
 
+// The model's depth for one image at the model's size; with post_process, Monodepth's flip average.
+static cv::Mat predict_depth(model::DepthInference& net, const model::ModelConfig& m, const cv::Mat& rgb, bool post_process) {
+  auto d = net.run({to_planes(rgb, m.height, m.width)});
+  cv::Mat depth = cv::Mat(m.height, m.width, CV_32F, d[0].data()).clone();
+  if (!post_process) return depth;
+  cv::Mat mirrored;
+  cv::flip(rgb, mirrored, 1);
+  auto f = net.run({to_planes(mirrored, m.height, m.width)});
+  return eval::flip_post_process(depth, cv::Mat(m.height, m.width, CV_32F, f[0].data()));
+}
+
 static EvalOutcome evaluate(Device& dev, graph::ParamStore& params, const model::ModelConfig& m,
                             const data::GeneratedDataset& ds, const Args& a) {
   EvalOutcome e;
@@ -278,10 +292,7 @@ static EvalOutcome evaluate(Device& dev, graph::ParamStore& params, const model:
   so.on_frame = [&](int64_t i, const cv::Mat& rgb, const cv::Mat& gt, const cv::Mat& pred) {
     if (i < 4) e.frames.push_back({"test_" + std::to_string(i), rgb.clone(), gt.clone(), pred.clone(), "", "", ""});
   };
-  eval::DepthPredictor predict = [&](const cv::Mat& rgb) {
-    auto d = net.run({to_planes(rgb, m.height, m.width)});
-    return cv::Mat(m.height, m.width, CV_32F, d[0].data()).clone();
-  };
+  eval::DepthPredictor predict = [&](const cv::Mat& rgb) { return predict_depth(net, m, rgb, a.post_process); };
   const std::string split = a.test_split.empty() ? ds.test_split : a.test_split;
   e.depth = eval::evaluate_depth_split(ds.root, split, predict, so);
   // The baseline the model must beat: a flat depth map (after the same median scaling).
@@ -312,8 +323,7 @@ static int run(const Args& a) {
     io.batch_size = 1;
     io.progress = a.progress;
     auto st = eval::run_inference(a.inputs, eval::batch_of([&](const cv::Mat& rgb) {
-      auto d = net.run({to_planes(rgb, m.height, m.width)});
-      cv::Mat out(m.height, m.width, CV_32F, d[0].data());
+      const cv::Mat out = predict_depth(net, m, rgb, a.post_process);
       cv::Mat r;
       cv::resize(out, r, rgb.size(), 0, 0, cv::INTER_LINEAR);
       return r;
@@ -378,13 +388,15 @@ static int run(const Args& a) {
   if (e.pose_network_ate >= 0) ej["pose_network_ate"] = e.pose_network_ate;
   ej["config"] = m.to_metadata();
   if (a.depth_head != 0) ej["depth_head"] = a.depth_head;
+  if (a.post_process) ej["post_process"] = true;
   if (sum.steps > 0) {
     ej["train"] = {{"steps", sum.steps}, {"mean_step_ms", sum.mean_step_ms},
                    {"peak_activation_bytes", sum.peak_activation_bytes}, {"param_bytes", sum.param_bytes}};
   }
   std::ofstream(fs::path(a.run) / "eval.json") << ej.dump(2) << "\n";
-  std::printf("depth abs_rel %.4f (flat depth map: %.4f), a1 %.3f%s\n", e.depth.mean.abs_rel, e.flat.mean.abs_rel,
-              e.depth.mean.a1, a.depth_head ? (" (disparity head " + std::to_string(a.depth_head) + ")").c_str() : "");
+  std::printf("depth abs_rel %.4f (flat depth map: %.4f), a1 %.3f%s%s\n", e.depth.mean.abs_rel, e.flat.mean.abs_rel,
+              e.depth.mean.a1, a.depth_head ? (" (disparity head " + std::to_string(a.depth_head) + ")").c_str() : "",
+              a.post_process ? " (flip post-processing)" : "");
   for (auto& p : e.pose)
     std::printf("pose ATE on sequence %s: %.4f +- %.4f%s%s\n", p.sequence.c_str(), p.ate.mean, p.ate.std,
                 m.ba != model::BAMode::Off ? " (BA-refined)" : "",

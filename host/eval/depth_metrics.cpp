@@ -32,6 +32,31 @@ double& DepthMetrics::get(int i) {
 
 double DepthMetrics::get(int i) const { return const_cast<DepthMetrics*>(this)->get(i); }
 
+cv::Mat flip_post_process(const cv::Mat& depth, const cv::Mat& depth_of_flipped) {
+  if (depth.type() != CV_32F || depth_of_flipped.type() != CV_32F || depth.size() != depth_of_flipped.size())
+    fail("flip post-processing needs two CV_32F depth maps of the same size, got ", depth.rows, "x", depth.cols, " and ",
+         depth_of_flipped.rows, "x", depth_of_flipped.cols);
+  const int h = depth.rows, w = depth.cols;
+  cv::Mat out(h, w, CV_32F);
+  for (int y = 0; y < h; ++y) {
+    const float* a = depth.ptr<float>(y);
+    const float* b = depth_of_flipped.ptr<float>(y);
+    float* o = out.ptr<float>(y);
+    for (int x = 0; x < w; ++x) {
+      const float da = a[x], db = b[w - 1 - x];
+      if (!(da > 0) || !(db > 0)) fail("flip post-processing: depth at row ", y, ", column ", x, " is not positive");
+      // u in [0, 1] across the image; left(u) is 1 at the left border, 0 from 5% + 5% on.
+      const double u = w > 1 ? static_cast<double>(x) / (w - 1) : 0.5;
+      const double left = 1.0 - std::clamp(20.0 * (u - 0.05), 0.0, 1.0);
+      const double right = 1.0 - std::clamp(20.0 * ((1.0 - u) - 0.05), 0.0, 1.0);
+      // At the left border the image's own prediction saw nothing to its left, the mirrored one did.
+      const double disp = left / db + right / da + (1.0 - left - right) * 0.5 * (1.0 / da + 1.0 / db);
+      o[x] = static_cast<float>(1.0 / disp);
+    }
+  }
+  return out;
+}
+
 cv::Rect garg_crop_rect(int height, int width) {
   // Products in double, truncated like numpy's astype(int32) on positive values.
   int r0 = static_cast<int>(0.40810811 * height), r1 = static_cast<int>(0.99189189 * height);

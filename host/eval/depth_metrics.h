@@ -37,6 +37,13 @@ cv::Rect garg_crop_rect(int height, int width);
 // Seven metrics on already selected, already scaled and clamped values (both > 0).
 DepthMetrics compute_errors(const std::vector<double>& gt, const std::vector<double>& pred);
 
+// Flip post-processing (Monodepth's): depth is the prediction for the image, depth_of_flipped
+// the prediction for the mirrored image, not mirrored back. Returns the depth whose disparity is
+// the mean of the two, except near the side borders, where each prediction's own border is
+// unreliable (the network never saw past it): the outer 5% of columns take the other
+// prediction alone, and the next 5% ramp linearly to the mean. Both CV_32F, same size, positive.
+cv::Mat flip_post_process(const cv::Mat& depth, const cv::Mat& depth_of_flipped);
+
 // Median of the values (mean of the two middle ones for an even count); values is reordered.
 double median_of(std::vector<double>& values);
 
