@@ -1,17 +1,24 @@
 #!/bin/bash
 # The run folder remembers its options: a BA-off run trained with --preset tiny evaluates with
 # only --run (without options.txt, eval would build the default BA-on cpu model and refuse the
-# checkpoint); an option given on the command line overrides the saved one.
+# checkpoint); an option given on the command line overrides the saved one. Also: the decoder
+# widths travel with the run, and eval --post-process runs the flip average.
 set -euo pipefail
 VKDBA=$1
 T=$(mktemp -d)
 trap 'rm -rf "$T"' EXIT
-"$VKDBA" train --preset tiny --ba off --steps 1 --data "$T/data" --run "$T/r" --no-progress > "$T/train.log" 2>&1 ||
+"$VKDBA" train --preset tiny --ba off --decoder-channels 4,4,8,8,16 --steps 1 --data "$T/data" --run "$T/r" --no-progress > "$T/train.log" 2>&1 ||
   { cat "$T/train.log"; exit 1; }
 grep -qx -- "--ba off" "$T/r/options.txt" || { echo "options.txt lacks --ba off:"; cat "$T/r/options.txt"; exit 1; }
-"$VKDBA" eval --run "$T/r" --max-images 1 --no-progress > "$T/eval.log" 2>&1 || { cat "$T/eval.log"; exit 1; }
+"$VKDBA" eval --run "$T/r" --max-images 1 --post-process --no-progress > "$T/eval.log" 2>&1 || { cat "$T/eval.log"; exit 1; }
 grep -q "the run's options.*--ba off" "$T/eval.log" || { echo "eval did not read the run's options:"; cat "$T/eval.log"; exit 1; }
-grep -q "depth abs_rel" "$T/eval.log" || { cat "$T/eval.log"; exit 1; }
+grep -q "depth abs_rel.*(flip post-processing)" "$T/eval.log" || { cat "$T/eval.log"; exit 1; }
+grep -qx -- "--decoder-channels 4,4,8,8,16" "$T/r/options.txt" || { cat "$T/r/options.txt"; exit 1; }
+grep -q '"model.decoder": "4,4,8,8,16"' "$T/r/eval.json" || { echo "eval built another decoder:"; cat "$T/r/eval.json"; exit 1; }
+if "$VKDBA" eval --run "$T/r" --decoder-channels 4,4,8,8 --no-progress > "$T/eval3.log" 2>&1; then
+  echo "eval accepted 4 decoder widths"; exit 1
+fi
+grep -q "5 positive widths" "$T/eval3.log" || { cat "$T/eval3.log"; exit 1; }
 # An explicit option wins, and the checkpoint's config check still names the conflict.
 if "$VKDBA" eval --run "$T/r" --ba on --max-images 1 --no-progress > "$T/eval2.log" 2>&1; then
   echo "eval --ba on accepted a BA-off checkpoint"; exit 1

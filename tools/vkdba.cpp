@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <sstream>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -62,6 +63,8 @@ options:
   --data-seed N        seed of the generated dataset (default: --seed)
   --disp-heads independent|residual  Monodepth2's independent disparity heads, or each finer head a
                        correction to the upsampled coarser one (default independent)
+  --decoder-channels A,B,C,D,E  depth-decoder widths from the finest scale to the coarsest
+                       (default: the preset's; cpu 8,16,32,64,128, Monodepth2's 16,32,64,128,256)
   --decoder-bn on|off  batch norm after each depth-decoder conv but the heads (default off, Monodepth2)
   --resume             continue from the run's checkpoint
   --checkpoint-every N steps between checkpoints (default 100)
@@ -94,7 +97,7 @@ struct Args {
   uint64_t seed = 0;
   int64_t data_seed = -1;
   int frame_stride = 1;
-  std::string decoder_bn = "off", disp_heads = "independent";
+  std::string decoder_bn = "off", disp_heads = "independent", decoder_channels;
   bool resume = false, check_ops = false, progress = true, post_process = false;
   std::vector<std::string> inputs;
   std::vector<std::pair<std::string, std::string>> run_options;  // the kRunFlags given, in order
@@ -103,11 +106,11 @@ struct Args {
 // The options that define a run's model, data and schedule. Training saves the ones given in the
 // run folder (options.txt), so eval, infer and --resume need only --run; options given on
 // their command line override the saved ones (and a checkpoint of another model is refused).
-constexpr std::array<const char*, 22> kRunFlags = {
+constexpr std::array<const char*, 23> kRunFlags = {
     "--data", "--preset", "--ba", "--batch", "--epochs", "--lr", "--lr-step-epochs", "--lr-step-factor",
     "--pose-lr-scale", "--max-depth", "--synthesis-depth", "--smoothness-order", "--smoothness-weight",
     "--init-depth", "--depth-norm", "--translation-scale", "--seed", "--frame-stride", "--data-seed",
-    "--decoder-bn", "--disp-heads", "--ba-iterations"};
+    "--decoder-bn", "--disp-heads", "--ba-iterations", "--decoder-channels"};
 
 static Args parse(int argc, char** argv) {
   Args a;
@@ -154,6 +157,7 @@ static Args parse(int argc, char** argv) {
       else if (f == "--frame-stride") a.frame_stride = std::stoi(value("--frame-stride"));
       else if (f == "--data-seed") a.data_seed = std::stoll(value("--data-seed"));
       else if (f == "--decoder-bn") a.decoder_bn = value("--decoder-bn");
+      else if (f == "--decoder-channels") a.decoder_channels = value("--decoder-channels");
       else if (f == "--disp-heads") a.disp_heads = value("--disp-heads");
       else if (f == "--checkpoint-every") a.checkpoint_every = std::stoi(value("--checkpoint-every"));
       else if (f == "--picture-every") a.picture_every = std::stoi(value("--picture-every"));
@@ -191,6 +195,20 @@ static model::ModelConfig model_config(const Args& a) {
   m.smoothness_weight = static_cast<float>(a.smoothness_weight);
   m.synthesis = model::parse_synthesis_depth(a.synthesis_depth);
   m.decoder.batchnorm = choice("--decoder-bn", a.decoder_bn, std::array{"off", "on"}) == 1;
+  if (!a.decoder_channels.empty()) {
+    std::stringstream ss(a.decoder_channels);
+    std::string item;
+    size_t n = 0;
+    while (std::getline(ss, item, ',')) {
+      int c = 0;
+      try { c = std::stoi(item); } catch (const std::exception&) { c = 0; }
+      if (n >= m.decoder.ch.size() || c < 1)
+        fail("--decoder-channels takes 5 positive widths separated by commas (finest first), not '", a.decoder_channels, "'");
+      m.decoder.ch[n++] = c;
+    }
+    if (n != m.decoder.ch.size())
+      fail("--decoder-channels takes 5 positive widths separated by commas (finest first), not '", a.decoder_channels, "'");
+  }
   m.decoder.residual_heads = choice("--disp-heads", a.disp_heads, std::array{"independent", "residual"}) == 1;
   m.translation_scale = static_cast<float>(a.translation_scale);
   m.depth_norm = model::parse_depth_norm(a.depth_norm);
