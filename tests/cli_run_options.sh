@@ -24,4 +24,13 @@ if "$VKDBA" eval --run "$T/r" --ba on --max-images 1 --no-progress > "$T/eval2.l
   echo "eval --ba on accepted a BA-off checkpoint"; exit 1
 fi
 grep -q "model.ba = off" "$T/eval2.log" || { cat "$T/eval2.log"; exit 1; }
+# A resume saves the merged options once the checkpoint is accepted; a refused one changes nothing.
+cp "$T/r/options.txt" "$T/before.txt"
+if "$VKDBA" train --resume --ba on --steps 2 --run "$T/r" --no-progress > "$T/resume1.log" 2>&1; then
+  echo "train --resume --ba on accepted a BA-off checkpoint"; exit 1
+fi
+cmp -s "$T/before.txt" "$T/r/options.txt" || { echo "a refused resume rewrote options.txt:"; cat "$T/r/options.txt"; exit 1; }
+"$VKDBA" train --resume --lr 1e-3 --steps 2 --run "$T/r" --no-progress > "$T/resume2.log" 2>&1 || { cat "$T/resume2.log"; exit 1; }
+grep -qx -- "--lr 1e-3" "$T/r/options.txt" || { echo "resume did not save --lr:"; cat "$T/r/options.txt"; exit 1; }
+grep -qx -- "--ba off" "$T/r/options.txt" || { echo "resume lost --ba off:"; cat "$T/r/options.txt"; exit 1; }
 echo "ok"

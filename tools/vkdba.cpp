@@ -289,6 +289,9 @@ static double evaluate_pose_only(Device& dev, graph::ParamStore& params, model::
   return ds.odometry_sequences.empty() ? 0 : sum / ds.odometry_sequences.size();
 }
 
+static fs::path options_path(const Args& a) { return fs::path(a.run) / "options.txt"; }
+static void save_run_options(const Args& a);
+
 // The model's depth for one image at the model's size; with post_process, Monodepth's flip average.
 static cv::Mat predict_depth(model::DepthInference& net, const model::ModelConfig& m, const cv::Mat& rgb, bool post_process) {
   auto d = net.run({to_planes(rgb, m.height, m.width)});
@@ -378,6 +381,9 @@ static int run(const Args& a) {
     tc.profile_step = a.profile_step;
     tc.check_every_op = a.check_ops;
     tc.progress = a.progress;
+    // A resume saves the merged options (the saved ones, then the command line's) once the
+    // checkpoint is accepted, so a later eval or resume sees e.g. a longer --epochs.
+    if (a.resume) tc.on_started = [&a] { save_run_options(a); };
     trainer = std::make_unique<train::Trainer>(dev, tc);
     if (a.command == "all" && !a.resume) {
       // The baseline of the issue: the pose network at initialisation; with BA also the model
@@ -437,8 +443,6 @@ static int run(const Args& a) {
   std::printf("report: %s\n", ro.markdown.c_str());
   return 0;
 }
-
-static fs::path options_path(const Args& a) { return fs::path(a.run) / "options.txt"; }
 
 // Training: the run's options, one "flag value" per line (written to a temporary file, renamed).
 static void save_run_options(const Args& a) {

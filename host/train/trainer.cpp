@@ -215,6 +215,7 @@ TrainSummary Trainer::run() {
     st_.lr = cfg_.lr;
     std::ofstream(log_path, std::ios::trunc);
   }
+  if (cfg_.on_started) cfg_.on_started();
   std::ofstream log(log_path, std::ios::app);
 
   data::LoaderConfig lc = cfg_.data;

@@ -48,6 +48,10 @@ struct TrainConfig {
   bool resume = false;
   int64_t profile_step = -1; // capture a per-kernel table and a Chrome trace of this step
   bool check_every_op = false;  // debug: check every op's output for NaN/Inf (slow)
+  // Called once the run has started: after the checkpoint was accepted (resume) or the log
+  // was reset (fresh). The command line saves the run's options there, so a refused resume
+  // leaves them as they were.
+  std::function<void()> on_started;
   uint64_t seed = 0;
   bool progress = true;
   // Testing hook: called before each step's record with the step number.
