@@ -196,18 +196,14 @@ static model::ModelConfig model_config(const Args& a) {
   m.synthesis = model::parse_synthesis_depth(a.synthesis_depth);
   m.decoder.batchnorm = choice("--decoder-bn", a.decoder_bn, std::array{"off", "on"}) == 1;
   if (!a.decoder_channels.empty()) {
+    std::vector<int> ch;
     std::stringstream ss(a.decoder_channels);
-    std::string item;
-    size_t n = 0;
-    while (std::getline(ss, item, ',')) {
-      int c = 0;
-      try { c = std::stoi(item); } catch (const std::exception&) { c = 0; }
-      if (n >= m.decoder.ch.size() || c < 1)
-        fail("--decoder-channels takes 5 positive widths separated by commas (finest first), not '", a.decoder_channels, "'");
-      m.decoder.ch[n++] = c;
+    for (std::string item; std::getline(ss, item, ',');) {
+      try { ch.push_back(std::stoi(item)); } catch (const std::exception&) { ch.push_back(0); }
     }
-    if (n != m.decoder.ch.size())
+    if (ch.size() != m.decoder.ch.size() || *std::min_element(ch.begin(), ch.end()) < 1)
       fail("--decoder-channels takes 5 positive widths separated by commas (finest first), not '", a.decoder_channels, "'");
+    std::copy(ch.begin(), ch.end(), m.decoder.ch.begin());
   }
   m.decoder.residual_heads = choice("--disp-heads", a.disp_heads, std::array{"independent", "residual"}) == 1;
   m.translation_scale = static_cast<float>(a.translation_scale);
@@ -290,7 +286,50 @@ static double evaluate_pose_only(Device& dev, graph::ParamStore& params, model::
 }
 
 static fs::path options_path(const Args& a) { return fs::path(a.run) / "options.txt"; }
-static void save_run_options(const Args& a);
+
+// Training: the run's options, one "flag value" per line (written to a temporary file, renamed).
+static void save_run_options(const Args& a) {
+  fs::create_directories(a.run);
+  const fs::path p = options_path(a), tmp = p.string() + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    for (auto& [f, v] : a.run_options) out << f << " " << v << "\n";
+    if (!out) fail("cannot write ", tmp.string());
+  }
+  fs::rename(tmp, p);
+}
+
+// Eval, infer, resume: the saved options first, then the command line's, which win.
+static Args with_saved_options(int argc, char** argv, const Args& a) {
+  const fs::path p = options_path(a);
+  std::ifstream in(p);
+  if (!in) return a;
+  std::vector<std::string> args{argv[0]};
+  int first = 1;
+  if (argc > 1 && argv[1][0] != '-') {
+    args.push_back(argv[1]);
+    first = 2;
+  }
+  std::string line, shown;
+  for (int n = 1; std::getline(in, line); ++n) {
+    if (line.empty()) continue;
+    const size_t sp = line.find(' ');
+    const std::string f = line.substr(0, sp);
+    if (sp == std::string::npos || std::find(kRunFlags.begin(), kRunFlags.end(), f) == kRunFlags.end())
+      fail(p.string(), " line ", n, ": expected '<option> <value>' with one of the run's options, got '", line, "'");
+    const bool overridden = std::any_of(a.run_options.begin(), a.run_options.end(), [&](auto& o) { return o.first == f; });
+    if (overridden) continue;
+    args.push_back(f);
+    args.push_back(line.substr(sp + 1));
+    shown += " " + f + " " + line.substr(sp + 1);
+  }
+  if (shown.empty()) return a;
+  std::fprintf(stderr, "vkdba: the run's options (%s):%s\n", p.string().c_str(), shown.c_str());
+  for (int i = first; i < argc; ++i) args.push_back(argv[i]);
+  std::vector<char*> av;
+  for (auto& s : args) av.push_back(s.data());
+  return parse(static_cast<int>(av.size()), av.data());
+}
 
 // The model's depth for one image at the model's size; with post_process, Monodepth's flip average.
 static cv::Mat predict_depth(model::DepthInference& net, const model::ModelConfig& m, const cv::Mat& rgb, bool post_process) {
@@ -381,9 +420,10 @@ static int run(const Args& a) {
     tc.profile_step = a.profile_step;
     tc.check_every_op = a.check_ops;
     tc.progress = a.progress;
-    // A resume saves the merged options (the saved ones, then the command line's) once the
-    // checkpoint is accepted, so a later eval or resume sees e.g. a longer --epochs.
-    if (a.resume) tc.on_started = [&a] { save_run_options(a); };
+    // The run's options are saved once training starts: with --resume, the merged ones (the
+    // saved, then the command line's) and only after the checkpoint was accepted, so a later
+    // eval or resume sees e.g. a longer --epochs and a refused resume changes nothing.
+    tc.on_started = [&a] { save_run_options(a); };
     trainer = std::make_unique<train::Trainer>(dev, tc);
     if (a.command == "all" && !a.resume) {
       // The baseline of the issue: the pose network at initialisation; with BA also the model
@@ -444,55 +484,10 @@ static int run(const Args& a) {
   return 0;
 }
 
-// Training: the run's options, one "flag value" per line (written to a temporary file, renamed).
-static void save_run_options(const Args& a) {
-  fs::create_directories(a.run);
-  const fs::path p = options_path(a), tmp = p.string() + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::trunc);
-    for (auto& [f, v] : a.run_options) out << f << " " << v << "\n";
-    if (!out) fail("cannot write ", tmp.string());
-  }
-  fs::rename(tmp, p);
-}
-
-// Eval, infer, resume: the saved options first, then the command line's, which win.
-static Args with_saved_options(int argc, char** argv, const Args& a) {
-  const fs::path p = options_path(a);
-  std::ifstream in(p);
-  if (!in) return a;
-  std::vector<std::string> args{argv[0]};
-  int first = 1;
-  if (argc > 1 && argv[1][0] != '-') {
-    args.push_back(argv[1]);
-    first = 2;
-  }
-  std::string line, shown;
-  for (int n = 1; std::getline(in, line); ++n) {
-    if (line.empty()) continue;
-    const size_t sp = line.find(' ');
-    const std::string f = line.substr(0, sp);
-    if (sp == std::string::npos || std::find(kRunFlags.begin(), kRunFlags.end(), f) == kRunFlags.end())
-      fail(p.string(), " line ", n, ": expected '<option> <value>' with one of the run's options, got '", line, "'");
-    const bool overridden = std::any_of(a.run_options.begin(), a.run_options.end(), [&](auto& o) { return o.first == f; });
-    if (overridden) continue;
-    args.push_back(f);
-    args.push_back(line.substr(sp + 1));
-    shown += " " + f + " " + line.substr(sp + 1);
-  }
-  if (shown.empty()) return a;
-  std::fprintf(stderr, "vkdba: the run's options (%s):%s\n", p.string().c_str(), shown.c_str());
-  for (int i = first; i < argc; ++i) args.push_back(argv[i]);
-  std::vector<char*> av;
-  for (auto& s : args) av.push_back(s.data());
-  return parse(static_cast<int>(av.size()), av.data());
-}
-
 int main(int argc, char** argv) {
   try {
     Args a = parse(argc, argv);
     if (a.command == "eval" || a.command == "infer" || a.resume) a = with_saved_options(argc, argv, a);
-    else if (a.command == "all" || a.command == "train") save_run_options(a);
     return run(a);
   } catch (const Error& e) {
     std::fprintf(stderr, "vkdba: %s\n", e.what());
