@@ -2,7 +2,8 @@
 # The run folder remembers its options: a BA-off run trained with --preset tiny evaluates with
 # only --run (without options.txt, eval would build the default BA-on cpu model and refuse the
 # checkpoint); an option given on the command line overrides the saved one. Also: the decoder
-# widths travel with the run, and eval --post-process runs the flip average.
+# widths travel with the run, eval --post-process runs the flip average, and --ema's average is
+# what eval reads unless --eval-weights last.
 set -euo pipefail
 VKDBA=$1
 T=$(mktemp -d)
@@ -33,4 +34,17 @@ cmp -s "$T/before.txt" "$T/r/options.txt" || { echo "a refused resume rewrote op
 "$VKDBA" train --resume --lr 1e-3 --steps 2 --run "$T/r" --no-progress > "$T/resume2.log" 2>&1 || { cat "$T/resume2.log"; exit 1; }
 grep -qx -- "--lr 1e-3" "$T/r/options.txt" || { echo "resume did not save --lr:"; cat "$T/r/options.txt"; exit 1; }
 grep -qx -- "--ba off" "$T/r/options.txt" || { echo "resume lost --ba off:"; cat "$T/r/options.txt"; exit 1; }
+# A run trained with --ema evaluates its average by default, the last weights on request; a run
+# without one refuses --eval-weights ema.
+"$VKDBA" train --preset tiny --ba off --ema 0.9 --steps 2 --data "$T/data" --run "$T/e" --no-progress > "$T/ema.log" 2>&1 ||
+  { cat "$T/ema.log"; exit 1; }
+grep -qx -- "--ema 0.9" "$T/e/options.txt" || { cat "$T/e/options.txt"; exit 1; }
+"$VKDBA" eval --run "$T/e" --max-images 1 --no-progress > "$T/ema-eval.log" 2>&1 || { cat "$T/ema-eval.log"; exit 1; }
+grep -q '"weights": "ema"' "$T/e/eval.json" || { echo "eval did not use the average:"; cat "$T/e/eval.json"; exit 1; }
+"$VKDBA" eval --run "$T/e" --eval-weights last --max-images 1 --no-progress > "$T/ema-eval2.log" 2>&1 || { cat "$T/ema-eval2.log"; exit 1; }
+grep -q '"weights": "last"' "$T/e/eval.json" || { cat "$T/e/eval.json"; exit 1; }
+if "$VKDBA" eval --run "$T/r" --eval-weights ema --max-images 1 --no-progress > "$T/ema-eval3.log" 2>&1; then
+  echo "eval --eval-weights ema accepted a run without an average"; exit 1
+fi
+grep -q "trained with --ema" "$T/ema-eval3.log" || { cat "$T/ema-eval3.log"; exit 1; }
 echo "ok"

@@ -166,24 +166,9 @@ static std::vector<float> pattern(int B, int H, int W, double shift, uint64_t se
   return v;
 }
 
-// One training step of the whole model at tiny sizes: its parameter gradients against central
-// differences of the loss along each parameter's gradient direction.
-static void check_step(Device& dev, BAMode mode, double tol, double eps,
-                       const std::function<void(ModelConfig&)>& variant = nullptr) {
-
-  ModelConfig cfg = preset_config("tiny");
-  cfg.ba = mode;
-  if (variant) variant(cfg);
-  // Sum over sources without auto-masking: the loss is then smooth in the parameters (the
-  // minimum and the identity mask switch between branches, which differences cannot follow).
-  cfg.photometric.reduce = ops::SourceReduce::Sum;
-  cfg.photometric.automask = false;
-  // Without the validity mask too: a pixel crossing the border would change the masked mean by a
-  // jump as large as the differences measure (border padding keeps the loss continuous).
-  cfg.photometric.use_valid_mask = false;
+// A tiny step's inputs: smooth patterns, the sources shifted by -1.5 and +1.5 pixels.
+static StepInputs tiny_inputs(const ModelConfig& cfg) {
   const int B = cfg.batch, H = cfg.height, W = cfg.width, S = cfg.sources;
-  ParamStore ps;
-  TrainModel m(dev, ps, cfg);
   StepInputs in;
   in.target = pattern(B, H, W, 0.0, 1);
   for (int s = 0; s < S; ++s) in.sources.push_back(pattern(B, H, W, s == 0 ? -1.5 : 1.5, 1));
@@ -207,6 +192,27 @@ static void check_step(Device& dev, BAMode mode, double tol, double eps,
     const float K[9] = {0.8f * W, 0, 0.5f * (W - 1), 0, 0.8f * W, 0.5f * (H - 1), 0, 0, 1};
     in.K.insert(in.K.end(), K, K + 9);
   }
+  return in;
+}
+
+// One training step of the whole model at tiny sizes: its parameter gradients against central
+// differences of the loss along each parameter's gradient direction.
+static void check_step(Device& dev, BAMode mode, double tol, double eps,
+                       const std::function<void(ModelConfig&)>& variant = nullptr) {
+
+  ModelConfig cfg = preset_config("tiny");
+  cfg.ba = mode;
+  if (variant) variant(cfg);
+  // Sum over sources without auto-masking: the loss is then smooth in the parameters (the
+  // minimum and the identity mask switch between branches, which differences cannot follow).
+  cfg.photometric.reduce = ops::SourceReduce::Sum;
+  cfg.photometric.automask = false;
+  // Without the validity mask too: a pixel crossing the border would change the masked mean by a
+  // jump as large as the differences measure (border padding keeps the loss continuous).
+  cfg.photometric.use_valid_mask = false;
+  ParamStore ps;
+  TrainModel m(dev, ps, cfg);
+  const StepInputs in = tiny_inputs(cfg);
   // Away from the identity pose: there every sample sits on a pixel centre, where the warp's
   // derivative is one-sided (spec) and central differences would straddle the kink.
   ps.value("pose.pose_2.bias").upload(std::vector<float>{8, 3, -5, 2, -3, 1});
@@ -265,6 +271,69 @@ TEST_F(ModelTest, TrainingStepGradientsBothDepthsWithBA) {
   check_step(dev, BAMode::On, 0.6, 3e-3, [](ModelConfig& c) { c.synthesis = SynthesisDepth::Both; });
 }
 
+
+// stop_gradient: the value passes forward unchanged, and nothing flows back through it. Two
+// smoothness terms read x, one through the node: x's gradient is the other term's alone.
+TEST_F(ModelTest, StopGradientPassesValuesButNoGradient) {
+  const int B = 2, H = 12, W = 16;
+  std::vector<float> xv(B * H * W);
+  for (size_t i = 0; i < xv.size(); ++i) xv[i] = 0.2f + 0.1f * std::sin(0.37f * i);
+  auto grad_of_x = [&](bool with_stopped, double* loss) {
+    ParamStore ps;
+    Graph g(ps);
+    Value x = g.param("x", {B, 1, H, W}, xv);
+    Value img = g.input("img", {B, 3, H, W});
+    std::vector<Value> terms = {smoothness(g, "direct", x, img, 0.1f)};
+    if (with_stopped) terms.push_back(smoothness(g, "stopped", stop_gradient(g, "stop", x), img, 0.3f));
+    total_loss(g, terms);
+    Executor ex(dev, g);
+    ex.tensor(img).upload(pattern(B, H, W, 0.0, 2));
+    Recorder rec(dev);
+    ex.record(rec);
+    rec.run();
+    *loss = ex.tensor(g.loss()).download()[0];
+    return ps.grad("x").download();
+  };
+  double l1 = 0, l2 = 0;
+  const auto g1 = grad_of_x(false, &l1), g2 = grad_of_x(true, &l2);
+  // The stopped term's forward counts: 0.3 / 0.1 of the direct one, on the same values.
+  EXPECT_NEAR(l2, 4 * l1, 1e-5 * l2);
+  ASSERT_GT(l1, 0);
+  double norm = 0;
+  for (size_t i = 0; i < g1.size(); ++i) {
+    EXPECT_EQ(g1[i], g2[i]) << "element " << i;
+    norm += std::abs(g1[i]);
+  }
+  EXPECT_GT(norm, 0);
+}
+
+// With ba_depth_gradient off the BA layer reads the CNN's depth as a constant: with the refined
+// depth at scale 0, the finest head (dispconv_0, which reaches the loss only through the
+// layer) gets no gradient, while the layer's own parameters and the coarser heads still do.
+TEST_F(ModelTest, BADepthGradientOffStopsTheLayersDepthGradient) {
+  for (bool on : {true, false}) {
+    ModelConfig cfg = preset_config("tiny");
+    cfg.ba = BAMode::On;
+    cfg.ba_depth_gradient = on;
+    ParamStore ps;
+    TrainModel m(dev, ps, cfg);
+    m.upload(tiny_inputs(cfg));
+    Recorder rec(dev);
+    m.executor().record(rec);
+    rec.run();
+    auto l1 = [&](const char* name) {
+      double s = 0;
+      for (float v : ps.grad(name).download()) s += std::abs(v);
+      return s;
+    };
+    SCOPED_TRACE(on ? "depth gradient on" : "depth gradient off");
+    if (on) EXPECT_GT(l1("depth.dispconv_0.weight"), 0);
+    else EXPECT_EQ(l1("depth.dispconv_0.weight"), 0);
+    EXPECT_GT(l1("depth.dispconv_1.weight"), 0);
+    EXPECT_GT(l1("ba.level1.mlp"), 0);
+    EXPECT_GT(l1("fpn.merge_1.weight"), 0);
+  }
+}
 
 // The loss-side chain alone, piece by piece: disparity -> depth -> mean normalisation -> warp ->
 // photometric, and the smoothness term, each against finite differences.

@@ -168,3 +168,70 @@ TEST_F(TrainTest, LearningRateStepsAtEpochBoundariesAndSurvivesResume) {
   t.run();
   EXPECT_NEAR(t.state().lr, lr_of_step[epoch0_steps + 1], 1e-6 * lr0);
 }
+
+// The weights' moving average: after each step avg = d avg + (1 - d) w with the ramped decay
+// d = min(decay, (1 + t) / (10 + t)), checked against the host recurrence over the weights seen
+// before every step; it survives a resume exactly, and load_weights(average) reads it back.
+TEST_F(TrainTest, WeightAverageFollowsItsRecurrenceAndSurvivesResume) {
+  fs::remove_all(root() / "ema-a");
+  fs::remove_all(root() / "ema-b");
+  const double decay = 0.6;  // the ramp (0.18, 0.25, ...) reaches it at step 6
+  std::vector<std::vector<float>> before;  // the weights before steps 1..N
+  std::vector<float> straight_avg, straight_last;
+  {
+    auto c = config("ema-a", 8);
+    c.ema_decay = decay;
+    c.before_step = [&](int64_t, graph::ParamStore& p) { before.push_back(p.values().download()); };
+    train::Trainer t(dev, c);
+    t.run();
+    straight_avg = t.params().ema().download();
+    straight_last = t.params().values().download();
+  }
+  ASSERT_EQ(before.size(), 8u);
+  std::vector<double> avg(before[0].begin(), before[0].end());
+  for (int t = 1; t <= 8; ++t) {
+    const double d = std::min(decay, (1.0 + t) / (10.0 + t));
+    const std::vector<float>& w = t < 8 ? before[t] : straight_last;
+    for (size_t i = 0; i < avg.size(); ++i) avg[i] = d * avg[i] + (1 - d) * w[i];
+  }
+  double worst = 0, moved = 0;
+  for (size_t i = 0; i < avg.size(); ++i) {
+    worst = std::max(worst, std::abs(avg[i] - straight_avg[i]));
+    moved = std::max(moved, std::abs(avg[i] - static_cast<double>(straight_last[i])));
+  }
+  EXPECT_LE(worst, 1e-5) << "the average does not follow its recurrence";
+  EXPECT_GT(moved, 1e-4) << "the average equals the last weights: the test would not see a missing update";
+
+  {
+    auto c = config("ema-b", 4);
+    c.ema_decay = decay;
+    train::Trainer t(dev, c);
+    t.run();
+  }
+  auto c = config("ema-b", 8);
+  c.ema_decay = decay;
+  c.resume = true;
+  train::Trainer t(dev, c);
+  t.run();
+  const auto resumed = t.params().ema().download();
+  double diff = 0;
+  for (size_t i = 0; i < resumed.size(); ++i) diff = std::max(diff, static_cast<double>(std::abs(resumed[i] - straight_avg[i])));
+  EXPECT_LE(diff, 1e-5) << "the resumed average diverged from the uninterrupted one";
+
+  // Evaluation reads the average back; a run without one says so.
+  graph::ParamStore p;
+  model::register_parameters(p, c.model);
+  p.allocate(dev);
+  train::load_weights(t.checkpoint_path(), p, c.model.to_metadata(), true);
+  const auto loaded = p.values().download();
+  for (size_t i = 0; i < loaded.size(); i += 97) ASSERT_EQ(loaded[i], resumed[i]) << "element " << i;
+  fs::remove_all(root() / "ema-none");
+  train::Trainer plain(dev, config("ema-none", 1));
+  plain.run();
+  try {
+    train::load_weights(plain.checkpoint_path(), p, c.model.to_metadata(), true);
+    FAIL() << "a checkpoint without an average gave one";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("without --ema"), std::string::npos) << e.what();
+  }
+}

@@ -42,6 +42,9 @@ options:
   --data DIR           dataset root; generated there when it holds no dataset (default runs/data)
   --preset cpu|paper   model size and input size (default cpu: 64x192)
   --ba off|on|prior    BA layer off (pose CNN only), on, or on with the depth prior (default on)
+  --prior-weight X     mu of the depth prior with --ba prior (default 0.1)
+  --ba-depth-gradient on|off  off: the BA layer reads the CNN's depth as a constant (no gradient
+                       to the depth CNN through the layer; use with --synthesis-depth network|both)
   --steps N            stop after N steps in all
   --minutes M          stop after M minutes of training in this run (default: no limit)
   --epochs N           stop after N epochs (default 20, Monodepth2's: 1000 steps on the default data)
@@ -66,6 +69,10 @@ options:
   --decoder-channels A,B,C,D,E  depth-decoder widths from the finest scale to the coarsest
                        (default: the preset's; cpu 8,16,32,64,128, Monodepth2's 16,32,64,128,256)
   --decoder-bn on|off  batch norm after each depth-decoder conv but the heads (default off, Monodepth2)
+  --ema X              keep an exponential moving average of the weights with decay X (0: none,
+                       the default); eval, infer and the report then use the average
+  --eval-weights ema|last  eval/infer: the moving average (default when trained with --ema) or the
+                       last step's weights
   --resume             continue from the run's checkpoint
   --checkpoint-every N steps between checkpoints (default 100)
   --picture-every N    steps between pictures (default 100; 0 none)
@@ -88,7 +95,7 @@ struct Args {
   std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out, test_split;
   int64_t steps = 0, profile_step = -1, max_images = -1;
   int depth_head = 0;
-  double minutes = -1, lr = 2e-4, lr_step_factor = 0.1, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
+  double minutes = -1, ema = 0, prior_weight = 0.1, lr = 2e-4, lr_step_factor = 0.1, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
          init_depth = model::ModelConfig::kInitDepthGeometric;
   std::string depth_norm = "depth", synthesis_depth = "refined";
   int smoothness_order = 1;
@@ -97,7 +104,7 @@ struct Args {
   uint64_t seed = 0;
   int64_t data_seed = -1;
   int frame_stride = 1;
-  std::string decoder_bn = "off", disp_heads = "independent", decoder_channels;
+  std::string decoder_bn = "off", disp_heads = "independent", decoder_channels, ba_depth_gradient = "on", eval_weights;
   bool resume = false, check_ops = false, progress = true, post_process = false;
   std::vector<std::string> inputs;
   std::vector<std::pair<std::string, std::string>> run_options;  // the kRunFlags given, in order
@@ -106,11 +113,11 @@ struct Args {
 // The options that define a run's model, data and schedule. Training saves the ones given in the
 // run folder (options.txt), so eval, infer and --resume need only --run; options given on
 // their command line override the saved ones (and a checkpoint of another model is refused).
-constexpr std::array<const char*, 23> kRunFlags = {
+constexpr std::array<const char*, 26> kRunFlags = {
     "--data", "--preset", "--ba", "--batch", "--epochs", "--lr", "--lr-step-epochs", "--lr-step-factor",
     "--pose-lr-scale", "--max-depth", "--synthesis-depth", "--smoothness-order", "--smoothness-weight",
     "--init-depth", "--depth-norm", "--translation-scale", "--seed", "--frame-stride", "--data-seed",
-    "--decoder-bn", "--disp-heads", "--ba-iterations", "--decoder-channels"};
+    "--decoder-bn", "--disp-heads", "--ba-iterations", "--decoder-channels", "--prior-weight", "--ba-depth-gradient", "--ema"};
 
 static Args parse(int argc, char** argv) {
   Args a;
@@ -137,6 +144,10 @@ static Args parse(int argc, char** argv) {
       else if (f == "--data") a.data = value("--data");
       else if (f == "--preset") a.preset = value("--preset");
       else if (f == "--ba") a.ba = value("--ba");
+      else if (f == "--ema") a.ema = std::stod(value("--ema"));
+      else if (f == "--eval-weights") a.eval_weights = value("--eval-weights");
+      else if (f == "--prior-weight") a.prior_weight = std::stod(value("--prior-weight"));
+      else if (f == "--ba-depth-gradient") a.ba_depth_gradient = value("--ba-depth-gradient");
       else if (f == "--out") a.out = value("--out");
       else if (f == "--steps") a.steps = std::stoll(value("--steps"));
       else if (f == "--minutes") a.minutes = std::stod(value("--minutes"));
@@ -185,6 +196,9 @@ static Args parse(int argc, char** argv) {
 static model::ModelConfig model_config(const Args& a) {
   model::ModelConfig m = model::preset_config(a.preset);
   m.ba = model::parse_ba_mode(a.ba);
+  if (!(a.prior_weight >= 0)) fail("--prior-weight takes a number >= 0, not ", a.prior_weight);
+  m.prior_weight = a.prior_weight;
+  m.ba_depth_gradient = choice("--ba-depth-gradient", a.ba_depth_gradient, std::array{"off", "on"}) == 1;
   m.batch = a.batch;
   m.seed = a.seed;
   m.max_depth = static_cast<float>(a.max_depth);
@@ -194,6 +208,9 @@ static model::ModelConfig model_config(const Args& a) {
   m.smoothness_order = a.smoothness_order;
   m.smoothness_weight = static_cast<float>(a.smoothness_weight);
   m.synthesis = model::parse_synthesis_depth(a.synthesis_depth);
+  if (!m.ba_depth_gradient && m.synthesis == model::SynthesisDepth::Refined)
+    fail("--ba-depth-gradient off with --synthesis-depth refined leaves the finest disparity head without a gradient: "
+         "add --synthesis-depth network or both");
   m.decoder.batchnorm = choice("--decoder-bn", a.decoder_bn, std::array{"off", "on"}) == 1;
   if (!a.decoder_channels.empty()) {
     std::vector<int> ch;
@@ -368,15 +385,24 @@ static EvalOutcome evaluate(Device& dev, graph::ParamStore& params, const model:
 // The generator's split paths already include the dataset root.
 static std::string split_path(const data::GeneratedDataset&, const std::string& s) { return s; }
 
+// Whether eval and infer use the weights' moving average (trained with --ema) or the last step's.
+static bool use_average(const Args& a) {
+  if (a.eval_weights.empty()) return a.ema > 0;
+  const bool avg = choice("--eval-weights", a.eval_weights, std::array{"last", "ema"}) == 1;
+  if (avg && a.ema <= 0) fail("--eval-weights ema needs a run trained with --ema");
+  return avg;
+}
+
 static int run(const Args& a) {
   Device dev;
   const model::ModelConfig m = model_config(a);
+  const bool average = use_average(a);
   if (a.command == "infer") {
     if (a.inputs.empty() || a.out.empty()) fail("infer needs --out DIR and at least one input path");
     graph::ParamStore params;
     model::register_parameters(params, m);
     params.allocate(dev);
-    train::load_weights((fs::path(a.run) / "checkpoint.safetensors").string(), params, m.to_metadata());
+    train::load_weights((fs::path(a.run) / "checkpoint.safetensors").string(), params, m.to_metadata(), average);
     model::DepthInference net(dev, params, m, 1, a.depth_head);
     eval::InferOptions io;
     io.out_dir = a.out;
@@ -412,6 +438,7 @@ static int run(const Args& a) {
     tc.lr_step_epochs = a.lr_step_epochs;
     tc.lr_step_factor = static_cast<float>(a.lr_step_factor);
     tc.pose_lr_scale = static_cast<float>(a.pose_lr_scale);
+    tc.ema_decay = a.ema;
     tc.seed = a.seed;
     tc.resume = a.resume;
     tc.checkpoint_every = a.checkpoint_every;
@@ -438,11 +465,13 @@ static int run(const Args& a) {
     if (a.command == "train") return 0;
   }
   graph::ParamStore own;
-  graph::ParamStore* params = trainer ? &trainer->params() : &own;
-  if (!trainer) {
+  // After training, the trainer's parameters are the last step's; the average is read back from
+  // the checkpoint just written.
+  graph::ParamStore* params = trainer && !average ? &trainer->params() : &own;
+  if (params == &own) {
     model::register_parameters(own, m);
     own.allocate(dev);
-    train::load_weights((fs::path(a.run) / "checkpoint.safetensors").string(), own, m.to_metadata());
+    train::load_weights((fs::path(a.run) / "checkpoint.safetensors").string(), own, m.to_metadata(), average);
   }
   EvalOutcome e = evaluate(dev, *params, m, ds, a);
   nlohmann::json ej = eval::eval_json(&e.depth, e.pose);
@@ -453,6 +482,7 @@ static int run(const Args& a) {
   ej["config"] = m.to_metadata();
   if (a.depth_head != 0) ej["depth_head"] = a.depth_head;
   if (a.post_process) ej["post_process"] = true;
+  if (a.ema > 0) ej["weights"] = average ? "ema" : "last";
   if (sum.steps > 0) {
     ej["train"] = {{"steps", sum.steps}, {"mean_step_ms", sum.mean_step_ms},
                    {"peak_activation_bytes", sum.peak_activation_bytes}, {"param_bytes", sum.param_bytes}};

@@ -56,6 +56,11 @@ void ParamStore::allocate(Device& dev) {
   v_ = make_tensor(dev, {nt}, "adam.v");
 }
 
+void ParamStore::enable_ema() {
+  if (!allocated()) fail("the weight average needs the parameters allocated first");
+  if (!ema_.defined()) ema_ = make_tensor(values_.buf->device(), {n_total_}, "params.ema", values_.download());
+}
+
 Tensor ParamStore::value(int i) const {
   if (!allocated()) fail("parameter '", entries_.at(i).name, "' read before the parameters were allocated");
   const auto& e = entries_.at(i);
@@ -91,13 +96,15 @@ static HostTensor slice(const std::vector<float>& flat, const ParamEntry& e) {
 void ParamStore::save_to(TensorFile& f, bool with_optimizer) const {
   if (!allocated()) fail("saving parameters that were never allocated");
   const auto vals = values_.download();
-  std::vector<float> m, v;
+  std::vector<float> m, v, avg;
   if (with_optimizer) {
     m = m_.download();
     v = v_.download();
   }
+  if (ema_.defined()) avg = ema_.download();
   for (auto& e : entries_) {
     f.tensors[e.name] = slice(vals, e);
+    if (!avg.empty()) f.tensors["ema." + e.name] = slice(avg, e);
     if (with_optimizer && e.trainable) {
       f.tensors["optimizer.exp_avg." + e.name] = slice(m, e);
       f.tensors["optimizer.exp_avg_sq." + e.name] = slice(v, e);
@@ -105,20 +112,23 @@ void ParamStore::save_to(TensorFile& f, bool with_optimizer) const {
   }
 }
 
-void ParamStore::load_from(const TensorFile& f, bool with_optimizer) {
+void ParamStore::load_from(const TensorFile& f, bool with_optimizer, const std::string& prefix) {
   if (!allocated()) fail("loading parameters before they were allocated");
   auto vals = values_.download();
-  std::vector<float> m, v;
+  std::vector<float> m, v, avg;
   if (with_optimizer) {
     m = m_.download();
     v = v_.download();
   }
+  const bool with_ema = with_optimizer && ema_.defined();
+  if (with_ema) avg = ema_.download();
   auto put = [&](std::vector<float>& flat, const std::string& name, const ParamEntry& e) {
     const HostTensor& t = f.get(name, e.shape);
     std::copy(t.data.begin(), t.data.end(), flat.begin() + e.offset);
   };
   for (auto& e : entries_) {
-    put(vals, e.name, e);
+    put(vals, prefix + e.name, e);
+    if (with_ema) put(avg, "ema." + e.name, e);
     if (with_optimizer && e.trainable) {
       put(m, "optimizer.exp_avg." + e.name, e);
       put(v, "optimizer.exp_avg_sq." + e.name, e);
@@ -129,6 +139,7 @@ void ParamStore::load_from(const TensorFile& f, bool with_optimizer) {
     m_.upload(m);
     v_.upload(v);
   }
+  if (with_ema) ema_.upload(avg);
 }
 
 }  // namespace vkdba::graph

@@ -50,18 +50,26 @@ class ParamStore {
   Tensor buffers() const;
   int64_t trainable_count() const;  // parameters proper, without padding
 
-  // Named host copies of the values (PyTorch names), and of the Adam moments under
-  // "optimizer.exp_avg.<name>" / "optimizer.exp_avg_sq.<name>".
+  // An exponential moving average of values() (all of it: the running statistics too), for
+  // evaluation; the trainer updates it after each Adam step. enable_ema() starts it at the
+  // current values; undefined until then.
+  void enable_ema();
+  const Tensor& ema() const { return ema_; }
+
+  // Named host copies of the values (PyTorch names), of the Adam moments under
+  // "optimizer.exp_avg.<name>" / "optimizer.exp_avg_sq.<name>", and of the average under
+  // "ema.<name>" when it is enabled.
   void save_to(TensorFile& f, bool with_optimizer) const;
-  // Loads every entry; fails naming the missing or misshapen tensor. Optimizer moments are
-  // loaded when with_optimizer (and then required).
-  void load_from(const TensorFile& f, bool with_optimizer);
+  // Loads every entry; fails naming the missing or misshapen tensor. Optimizer moments (and
+  // the average, when enabled) are loaded when with_optimizer, and then required. prefix
+  // "ema." loads the average's copies as the values (evaluation of the averaged weights).
+  void load_from(const TensorFile& f, bool with_optimizer, const std::string& prefix = "");
 
  private:
   int index(const std::string& name) const;
   std::vector<ParamEntry> entries_;
   std::map<std::string, int> by_name_;
-  Tensor values_, grads_, m_, v_;
+  Tensor values_, grads_, m_, v_, ema_;
   int64_t n_train_ = 0, n_total_ = 0;
 };
 

@@ -104,7 +104,8 @@ std::map<std::string, std::string> ModelConfig::to_metadata() const {
   m["model.pose_encoder"] = std::to_string(pose_encoder.stem) + ";" + arr(pose_encoder.stages);
   m["model.pose_channels"] = std::to_string(pose_channels);
   m["model.feature_channels"] = std::to_string(feature_channels);
-  m["model.ba"] = ba_mode_name(ba);
+  // Only a non-default value is written, so checkpoints from before the option still load.
+  m["model.ba"] = std::string(ba_mode_name(ba)) + (ba_depth_gradient ? "" : ";no-depth-gradient");
   m["model.ba.levels"] = std::to_string(ba_options.levels);
   m["model.ba.iterations"] = std::to_string(ba_options.iterations);
   m["model.ba.prior_weight"] = num(prior_weight);
@@ -344,6 +345,16 @@ BAOut ba_layer(Graph& g, Layers& L, const std::string& name, const std::vector<V
   return {D, T};
 }
 
+// y = x forward; its backward passes nothing on, so what reads y trains nothing before it.
+// The backward is a real (empty) function: y then has a gradient buffer its readers can write.
+Value stop_gradient(Graph& g, const std::string& name, Value x) {
+  Value y = g.value(name + ".out", g.shape(x));
+  NodeSpec n{name, "stop_gradient", {x}, {y}, [=](const Ctx& c) { ops::copy(c.rec, c.t(x), c.t(y)); },
+             [](const Ctx&) {}, std::vector<Value>{}};
+  g.add(std::move(n));
+  return y;
+}
+
 // The total of the loss terms. Every term is terminal (its backward assumes dTotal/dterm = 1
 // and applies its own weight), so this node's backward records nothing.
 Value total_loss(Graph& g, const std::vector<Value>& terms) {
@@ -435,7 +446,8 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   }
   Value T = T0, D_hat = depth[0];
   if (ba) {
-    BAOut r = ba_stage(g, L, cfg, enc, F, S, depth[0], T0, h.K);
+    Value D0 = cfg.ba_depth_gradient ? depth[0] : stop_gradient(g, "ba.depth_in", depth[0]);
+    BAOut r = ba_stage(g, L, cfg, enc, F, S, D0, T0, h.K);
     if (cfg.synthesis != SynthesisDepth::Network) D_hat = r.D;
     T = r.T;
   }

@@ -56,6 +56,11 @@ struct ModelConfig {
   BAMode ba = BAMode::On;
   BAOptions ba_options;       // levels, iterations, ...; depth_prior is set by BAMode::Prior
   double prior_weight = 0.1;  // mu of the depth prior in BAMode::Prior
+  // Whether the loss's gradient reaches the depth CNN through the BA layer. Off, the layer
+  // reads the CNN's depth as a constant: the refined poses and depth still train the pose
+  // network and the features, and the CNN learns only from the terms that use its own depth
+  // (--synthesis-depth network or both). An ablation of the unrolled LM's depth gradient.
+  bool ba_depth_gradient = true;
   float min_depth = 0.1f, max_depth = 100.0f;
   // The depth the disparity heads start at (their bias; see decoder_config). Monodepth2's
   // random bias starts the sigmoid near 0.5: depth ~0.2, within 2x of min_depth, so a scene

@@ -32,6 +32,8 @@ struct BAOut {
 };
 BAOut ba_layer(Graph& g, Layers& L, const std::string& name, const std::vector<Value>& ft, const std::vector<Value>& fs,
                Value D0, Value T0, Value K, const BAOptions& opts, uint64_t seed);
+// y = x, with no gradient back to x (the BA layer's depth input when ba_depth_gradient is off).
+Value stop_gradient(Graph& g, const std::string& name, Value x);
 // The sum of terminal terms; set as the graph's loss.
 Value total_loss(Graph& g, const std::vector<Value>& terms);
 

@@ -82,10 +82,13 @@ TrainState load_checkpoint(const std::string& path, graph::ParamStore& params,
   return st;
 }
 
-void load_weights(const std::string& path, graph::ParamStore& params, const std::map<std::string, std::string>& config) {
+void load_weights(const std::string& path, graph::ParamStore& params, const std::map<std::string, std::string>& config,
+                  bool average) {
   TensorFile f = read_safetensors(path);
   check_config(f, path, config);
-  params.load_from(f, false);
+  if (average && !f.metadata.count("train.ema_decay"))
+    fail("checkpoint ", path, " has no weight average: its run was trained without --ema");
+  params.load_from(f, false, average ? "ema." : "");
 }
 
 }  // namespace vkdba::train

@@ -25,8 +25,10 @@ void save_checkpoint(const std::string& path, const graph::ParamStore& params, c
 // a checkpoint whose config differs from `config` in any key the config has.
 TrainState load_checkpoint(const std::string& path, graph::ParamStore& params,
                            const std::map<std::string, std::string>& config);
-// Loads weights only (for evaluation and inference); the config check is the same.
-void load_weights(const std::string& path, graph::ParamStore& params, const std::map<std::string, std::string>& config);
+// Loads weights only (for evaluation and inference); the config check is the same. average:
+// the weights' moving average instead (a run trained with TrainConfig::ema_decay).
+void load_weights(const std::string& path, graph::ParamStore& params, const std::map<std::string, std::string>& config,
+                  bool average = false);
 
 // Makes a renamed file durable: fsync of the file, then of its folder.
 void sync_file_and_dir(const std::string& path);

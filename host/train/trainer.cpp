@@ -14,6 +14,7 @@
 #include "host/eval/colormap.h"
 #include "host/eval/plot.h"
 #include "host/eval/report.h"
+#include "kernels/basic.h"
 #include "kernels/gradnorm.h"
 
 namespace vkdba::train {
@@ -27,6 +28,8 @@ Trainer::Trainer(Device& dev, TrainConfig cfg) : dev_(dev), cfg_(std::move(cfg))
   cfg_.model.seed = cfg_.seed;
   model_ = std::make_unique<model::TrainModel>(dev, params_, cfg_.model);
   norm_result_ = make_tensor(dev, {4}, "grad_norm.result");
+  if (cfg_.ema_decay < 0 || cfg_.ema_decay >= 1) fail("the weight average's decay must be in [0, 1), not ", cfg_.ema_decay);
+  if (cfg_.ema_decay > 0) params_.enable_ema();
   st_.lr = cfg_.lr;
   // The pose networks' parameters ("pose_encoder.*", "pose.*") are registered one after the
   // other, so they are one contiguous range of the flat arena (checked here).
@@ -54,6 +57,8 @@ std::string Trainer::checkpoint_path() const { return (fs::path(cfg_.run_dir) / 
 static std::map<std::string, std::string> run_config(const TrainConfig& c) {
   auto m = c.model.to_metadata();
   m["train.seed"] = std::to_string(c.seed);
+  // Only when on, so checkpoints from before the option still load.
+  if (c.ema_decay > 0) m["train.ema_decay"] = std::to_string(c.ema_decay);
   return m;
 }
 
@@ -114,6 +119,11 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
     adam(0, pose_begin_, ap.lr);
     adam(pose_begin_, pose_end_, ap.lr * cfg_.pose_lr_scale);
     adam(pose_end_, n, ap.lr);
+  }
+  if (cfg_.ema_decay > 0) {
+    const double t = static_cast<double>(st_.step + 1);
+    const float d = static_cast<float>(std::min(cfg_.ema_decay, (1 + t) / (10 + t)));
+    ops::axpby(rec, 1.0f - d, params_.values(), d, params_.ema(), params_.ema());
   }
   rec.run();
   ++st_.step;

@@ -34,6 +34,10 @@ struct TrainConfig {
   // not make it grow faster in 20 steps; a knob for experiments, default off.)
   float pose_lr_scale = 1.0f;
   float max_grad_norm = 0;   // clip the global gradient norm (0: no clipping)
+  // Decay of the weights' exponential moving average, updated after every Adam step and saved
+  // in the checkpoint (0: none). The decay ramps up as min(d, (1 + t) / (10 + t)) so the first
+  // steps' weights do not linger.
+  double ema_decay = 0;
   int val_every = 200;       // steps between validations
   int val_batches = 4;
   int plateau_patience = 2;  // validations without improvement before halving the learning rate
