@@ -6,9 +6,4 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/setup.sh
-if [ -x build/vkdba ]; then
-  exec build/vkdba "$@"
-else
-  # Until the trainer lands the main job is the runtime self-check and benchmark.
-  exec build/bench_runtime "$@"
-fi
+exec build/vkdba "$@"

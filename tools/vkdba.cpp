@@ -41,8 +41,9 @@ options:
   --run DIR            run folder: checkpoint, log.jsonl, pictures, report (default runs/<preset>-ba-<mode>)
   --data DIR           dataset root; generated there when it holds no dataset (default runs/data)
   --preset cpu|paper   model size and input size (default cpu: 64x192)
-  --ba off|on|prior    BA layer off (pose CNN only), on, or on with the depth prior (default on)
-  --prior-weight X     mu of the depth prior with --ba prior (default 0.1)
+  --ba off|on|prior    BA layer off (pose CNN only), on (the paper's, no prior), or on with the spec's
+                       depth prior (default prior)
+  --prior-weight X     mu of the depth prior with --ba prior (default 10)
   --ba-depth-gradient on|off  off: the BA layer reads the CNN's depth as a constant (no gradient
                        to the depth CNN through the layer; use with --synthesis-depth network|both)
   --steps N            stop after N steps in all
@@ -92,10 +93,10 @@ options:
 )";
 
 struct Args {
-  std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "on", out, test_split;
+  std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "prior", out, test_split;
   int64_t steps = 0, profile_step = -1, max_images = -1;
   int depth_head = 0;
-  double minutes = -1, ema = 0, prior_weight = 0.1, lr = 2e-4, lr_step_factor = 0.1, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
+  double minutes = -1, ema = 0, prior_weight = 10, lr = 2e-4, lr_step_factor = 0.1, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
          init_depth = model::ModelConfig::kInitDepthGeometric;
   std::string depth_norm = "depth", synthesis_depth = "refined";
   int smoothness_order = 1;
@@ -495,9 +496,9 @@ static int run(const Args& a) {
     std::printf("pose ATE on sequence %s: %.4f +- %.4f%s%s\n", p.sequence.c_str(), p.ate.mean, p.ate.std,
                 m.ba != model::BAMode::Off ? " (BA-refined)" : "",
                 init_ate >= 0 ? (" (pose network at initialisation: " + std::to_string(init_ate) + ")").c_str() : "");
-  if (e.pose_network_ate >= 0 || init_model_ate >= 0)
-    std::printf("pose ATE, pose network alone: %.4f; model with BA at initialisation: %.4f\n", e.pose_network_ate,
-                init_model_ate);
+  if (e.pose_network_ate >= 0) std::printf("pose ATE, pose network alone: %.4f\n", e.pose_network_ate);
+  if (init_model_ate >= 0) std::printf("pose ATE, model with BA at initialisation: %.4f\n", init_model_ate);
+  if (a.ema > 0) std::printf("weights: %s\n", average ? "the moving average (--ema)" : "the last step's");
 
   eval::ReportInputs ri;
   ri.title = "vkdba " + m.preset + " preset, BA " + model::ba_mode_name(m.ba);

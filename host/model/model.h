@@ -53,9 +53,12 @@ struct ModelConfig {
   EncoderConfig pose_encoder{16, {32, 64, 128, 256}};
   int pose_channels = 64;
   int feature_channels = 16;  // FPN channels: the BA layer's C
-  BAMode ba = BAMode::On;
+  // BA on with the spec's depth prior at mu = 10: the per-pixel refinement otherwise fits the
+  // photometric loss itself and takes up the signal the depth CNN should learn from. Over full
+  // runs mu 1 and 10 beat the paper's mu 0 on every seed (docs/results.md, session 7).
+  BAMode ba = BAMode::Prior;
   BAOptions ba_options;       // levels, iterations, ...; depth_prior is set by BAMode::Prior
-  double prior_weight = 0.1;  // mu of the depth prior in BAMode::Prior
+  double prior_weight = 10;   // mu of the depth prior in BAMode::Prior
   // Whether the loss's gradient reaches the depth CNN through the BA layer. Off, the layer
   // reads the CNN's depth as a constant: the refined poses and depth still train the pose
   // network and the features, and the CNN learns only from the terms that use its own depth
