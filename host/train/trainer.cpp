@@ -25,11 +25,11 @@ using Clock = std::chrono::steady_clock;
 static double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 Trainer::Trainer(Device& dev, TrainConfig cfg) : dev_(dev), cfg_(std::move(cfg)) {
+  if (cfg_.ema_decay < 0 || cfg_.ema_decay >= 1) fail("the weight average's decay must be in [0, 1), not ", cfg_.ema_decay);
   cfg_.model.seed = cfg_.seed;
   model_ = std::make_unique<model::TrainModel>(dev, params_, cfg_.model);
   norm_result_ = make_tensor(dev, {4}, "grad_norm.result");
-  if (cfg_.ema_decay < 0 || cfg_.ema_decay >= 1) fail("the weight average's decay must be in [0, 1), not ", cfg_.ema_decay);
-  if (cfg_.ema_decay > 0) params_.enable_ema();
+  if (cfg_.ema_decay > 0) params_.enable_ema();  // after the model's build allocated the parameters
   st_.lr = cfg_.lr;
   // The pose networks' parameters ("pose_encoder.*", "pose.*") are registered one after the
   // other, so they are one contiguous range of the flat arena (checked here).
