@@ -5,7 +5,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 pkgs=(cmake g++ make pkg-config mesa-vulkan-drivers libvulkan-dev glslang-tools spirv-tools
-      vulkan-validationlayers libeigen3-dev libopencv-dev libgtest-dev nlohmann-json3-dev)
+      vulkan-validationlayers libeigen3-dev libopencv-dev libgtest-dev nlohmann-json3-dev
+      libcli11-dev)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
