@@ -123,7 +123,11 @@ TEST_F(GraphTest, KnownGradients) {
   EXPECT_FALSE(ex.has_grad(a));
 }
 
-TEST_F(GraphTest, ChainReusesMemoryAndStaysCorrect) {
+// chunk 0: one arena; 32 KiB: two 16 KiB tensors per buffer, so the step spans several buffers
+// (what a device's allocation limit forces on large steps).
+class GraphChunkTest : public VkTest, public ::testing::WithParamInterface<uint64_t> {};
+
+TEST_P(GraphChunkTest, ChainReusesMemoryAndStaysCorrect) {
   const int64_t n = 4096;
   const int K = 24;
   auto xv = random_floats(n, 4), yv = random_floats(n, 5);
@@ -133,9 +137,14 @@ TEST_F(GraphTest, ChainReusesMemoryAndStaysCorrect) {
   Value v = mul2(g, "m0", x, y);
   for (int k = 0; k < K; ++k) v = axpby_node(g, "c" + std::to_string(k), 0.9f, v, 0.1f, y);
   sum_loss(g, mul2(g, "sq", v, v));
-  Executor ex(dev, g);
+  ExecutorOptions opts;
+  opts.arena_chunk_bytes = GetParam();
+  Executor ex(dev, g, opts);
   verify_plan(ex.ranges(), ex.plan());
   EXPECT_LT(ex.peak_bytes(), ex.unplanned_bytes() / 4) << ex.memory_summary();
+  if (GetParam()) {
+    EXPECT_GT(ex.plan().chunks(), 1u) << ex.memory_summary();
+  }
   Recorder rec(dev);
   ex.record(rec);
   rec.run();
@@ -150,6 +159,8 @@ TEST_F(GraphTest, ChainReusesMemoryAndStaysCorrect) {
   EXPECT_CLOSE(ps.grad("x").download(), gx, 1e-4);
   EXPECT_CLOSE(ps.grad("y").download(), gy, 1e-4);
 }
+
+INSTANTIATE_TEST_SUITE_P(Arena, GraphChunkTest, ::testing::Values(uint64_t{0}, uint64_t{32768}));
 
 TEST_F(GraphTest, CheckedRunNamesTheFirstNonFiniteNode) {
   const int64_t n = 64;

@@ -41,10 +41,18 @@ TEST(Planner, RandomSchedulesNeverOverlap) {
       uint64_t bytes = 1 + rng() % 100000;
       r.push_back({"t" + std::to_string(i), bytes, a, a + len});
     }
-    MemoryPlan p = plan_memory(r);
+    // Every third trial cuts the arena into chunks that some tensors nearly fill.
+    const uint64_t chunk = trial % 3 == 2 ? 256 * 400 : 0;
+    MemoryPlan p = plan_memory(r, 256, chunk);
     verify_plan(r, p);
     expect_disjoint(r, p);
-    EXPECT_LE(p.peak, p.total);
+    for (size_t i = 0; i < r.size() && chunk; ++i)
+      ASSERT_EQ(p.offsets[i] / chunk, (p.offsets[i] + r[i].bytes - 1) / chunk) << r[i].name << " straddles a chunk";
+    if (chunk) {
+      EXPECT_LE(p.peak, p.total + p.chunks() * 100000);  // at most a tensor's worth lost per chunk
+    } else {
+      EXPECT_LE(p.peak, p.total);
+    }
     // The arena holds at least what is live at the busiest step.
     uint64_t busiest = 0;
     for (int t = 0; t < 130; ++t) {
@@ -74,4 +82,33 @@ TEST(Planner, VerifyCatchesAConflict) {
   }
   std::vector<LiveRange> bad = {{"c", 10, 4, 2}};
   EXPECT_THROW(plan_memory(bad), vkdba::Error);
+  // A chunk boundary inside a tensor, and a tensor larger than a chunk, are both named.
+  p.offsets = {0, 768};
+  p.chunk = 1024;
+  p.peak = 2048;
+  try {
+    verify_plan(r, p);
+    FAIL() << "straddle not reported";
+  } catch (const vkdba::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("'b'"), std::string::npos) << e.what();
+  }
+  try {
+    plan_memory({{"big", 5000, 0, 1}}, 256, 4096);
+    FAIL() << "tensor over the chunk not reported";
+  } catch (const vkdba::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("'big'"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Planner, ChunksHoldTheSamePlanWhenItFits) {
+  // Tensors that would straddle move to the next chunk, and the plan is still compact.
+  std::vector<LiveRange> r;
+  for (int i = 0; i < 12; ++i) r.push_back({"t" + std::to_string(i), 3 * 256, 0, 10});
+  MemoryPlan p = plan_memory(r, 256, 1024);
+  verify_plan(r, p);
+  EXPECT_EQ(p.chunks(), 12u);  // one 768-byte tensor per 1024-byte chunk
+  EXPECT_EQ(p.chunk_bytes(11), 768u);
+  MemoryPlan q = plan_memory(r, 256, 0);
+  EXPECT_EQ(q.peak, 12 * 768u);
+  EXPECT_EQ(q.chunks(), 1u);
 }

@@ -170,12 +170,12 @@ Executor::Executor(Device& dev, Graph& g, ExecutorOptions opts)
   if (opts.backward && !vals[g.loss_.id].requires_grad)
     fail("the loss '", vals[g.loss_.id].name, "' does not depend on any trainable parameter");
 
-  plan_ = plan_memory(ranges_, 256);
+  const uint64_t chunk = opts.arena_chunk_bytes ? opts.arena_chunk_bytes : dev.info().max_alloc / 256 * 256;
+  plan_ = plan_memory(ranges_, 256, chunk);
   verify_plan(ranges_, plan_);
-  if (plan_.peak > dev.info().max_alloc && dev.info().max_alloc)
-    fail("the step's activations need ", plan_.peak, " bytes at their peak, over the device's allocation limit of ",
-         dev.info().max_alloc, " bytes: use a smaller batch or input");
-  arena_ = std::make_shared<Buffer>(dev, std::max<uint64_t>(plan_.peak, 256), "graph.activations");
+  for (size_t k = 0; k < plan_.chunks(); ++k)
+    arenas_.push_back(std::make_shared<Buffer>(dev, std::max<uint64_t>(plan_.chunk_bytes(k), 256),
+                                               "graph.activations" + (k ? "." + std::to_string(k) : std::string())));
 
   zero_at_.assign(end, {});
   for (size_t id = 0; id < vals.size(); ++id)
@@ -186,8 +186,13 @@ Tensor Executor::tensor(Value v) const {
   const ValueDesc& d = g_.values_.at(v.id);
   if (d.kind == ValueKind::Input) return inputs_[v.id];
   if (d.kind == ValueKind::Param) return g_.params_.value(d.param);
-  const int r = value_range_[v.id];
-  return Tensor{arena_, plan_.offsets[r], d.shape, d.name};
+  return planned(value_range_[v.id], d.shape, d.name);
+}
+
+Tensor Executor::planned(int r, const Shape& shape, const std::string& name) const {
+  const uint64_t off = plan_.offsets[r];
+  if (!plan_.chunk) return Tensor{arenas_[0], off, shape, name};
+  return Tensor{arenas_[off / plan_.chunk], off % plan_.chunk, shape, name};
 }
 
 bool Executor::has_grad(Value v) const {
@@ -200,8 +205,7 @@ Tensor Executor::grad(Value v) const {
   const ValueDesc& d = g_.values_.at(v.id);
   if (!has_grad(v)) return {};
   if (d.kind == ValueKind::Param) return g_.params_.grad(d.param);
-  const int r = grad_range_[v.id];
-  return Tensor{arena_, plan_.offsets[r], d.shape, d.name + ".grad"};
+  return planned(grad_range_[v.id], d.shape, d.name + ".grad");
 }
 
 uint64_t Executor::input_bytes() const {
@@ -280,7 +284,8 @@ std::string Executor::memory_summary() const {
   os.setf(std::ios::fixed);
   os.precision(1);
   os << "activations+gradients: peak " << mib(plan_.peak) << " MiB (" << ranges_.size() << " tensors, "
-     << mib(plan_.total) << " MiB without reuse); parameters " << mib(g_.params_.values().bytes()) << " MiB x"
+     << mib(plan_.total) << " MiB without reuse" << (plan_.chunks() > 1 ? ", in " + std::to_string(plan_.chunks()) + " buffers" : "")
+     << "); parameters " << mib(g_.params_.values().bytes()) << " MiB x"
      << (opts_.backward ? 4 : 1) << "; inputs " << mib(input_bytes()) << " MiB; scratch peak " << mib(scratch_.peak())
      << " MiB";
   return os.str();

@@ -104,6 +104,7 @@ class Graph {
 struct ExecutorOptions {
   bool backward = true;
   uint64_t scratch_block_bytes = 16ull << 20;
+  uint64_t arena_chunk_bytes = 0;  // 0: the device's single-allocation limit
 };
 
 struct CheckResult {
@@ -148,7 +149,8 @@ class Executor {
   std::vector<int> value_range_, grad_range_;  // index into ranges_ (-1: none)
   std::vector<LiveRange> ranges_;
   MemoryPlan plan_;
-  std::shared_ptr<Buffer> arena_;
+  std::vector<std::shared_ptr<Buffer>> arenas_;  // the plan's chunks
+  Tensor planned(int range, const Shape& shape, const std::string& name) const;
   std::vector<Tensor> inputs_;                 // by value id (inputs only)
   std::vector<std::vector<int>> zero_at_;      // gradient ranges to zero before step t
   Arena scratch_;

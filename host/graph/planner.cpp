@@ -9,9 +9,11 @@ namespace vkdba::graph {
 
 uint64_t align_up(uint64_t v, uint64_t a) { return (v + a - 1) / a * a; }
 
-MemoryPlan plan_memory(const std::vector<LiveRange>& ranges, uint64_t align) {
+MemoryPlan plan_memory(const std::vector<LiveRange>& ranges, uint64_t align, uint64_t chunk) {
   MemoryPlan plan;
   plan.align = align;
+  if (chunk % align) fail("memory plan: chunk of ", chunk, " bytes is not a multiple of the ", align, "-byte alignment");
+  plan.chunk = chunk;
   const size_t n = ranges.size();
   plan.offsets.assign(n, 0);
   std::vector<uint64_t> size(n);
@@ -20,6 +22,9 @@ MemoryPlan plan_memory(const std::vector<LiveRange>& ranges, uint64_t align) {
       fail("memory plan: tensor '", ranges[i].name, "' ends (step ", ranges[i].last, ") before it starts (step ",
            ranges[i].first, ")");
     size[i] = align_up(std::max<uint64_t>(ranges[i].bytes, 1), align);
+    if (chunk && size[i] > chunk)
+      fail("memory plan: tensor '", ranges[i].name, "' needs ", ranges[i].bytes, " bytes, over the device's allocation limit of ",
+           chunk, " bytes: use a smaller batch or input");
     plan.total += size[i];
   }
   std::vector<size_t> order(n);
@@ -38,16 +43,21 @@ MemoryPlan plan_memory(const std::vector<LiveRange>& ranges, uint64_t align) {
       if (ranges[j].first <= ranges[i].last && ranges[i].first <= ranges[j].last)
         busy.push_back({plan.offsets[j], plan.offsets[j] + size[j]});
     std::sort(busy.begin(), busy.end());
+    // A start that would straddle a chunk boundary moves to the boundary.
+    auto fit = [&](uint64_t at) {
+      return chunk && at / chunk != (at + size[i] - 1) / chunk ? (at / chunk + 1) * chunk : at;
+    };
     // Best fit: the smallest gap that holds it, else the end of the busy region.
     uint64_t best = UINT64_MAX, best_gap = UINT64_MAX, cursor = 0;
     for (auto& [lo, hi] : busy) {
-      if (lo >= cursor && lo - cursor >= size[i] && lo - cursor < best_gap) {
-        best = cursor;
+      const uint64_t at = fit(cursor);
+      if (lo >= at && lo - at >= size[i] && lo - cursor < best_gap) {
+        best = at;
         best_gap = lo - cursor;
       }
       cursor = std::max(cursor, hi);
     }
-    if (best == UINT64_MAX) best = cursor;
+    if (best == UINT64_MAX) best = fit(cursor);
     plan.offsets[i] = best;
     plan.peak = std::max(plan.peak, best + size[i]);
     placed.push_back(i);
@@ -66,6 +76,8 @@ void verify_plan(const std::vector<LiveRange>& ranges, const MemoryPlan& plan) {
     const uint64_t lo = plan.offsets[i], hi = lo + std::max<uint64_t>(ranges[i].bytes, 1);
     if (lo % plan.align) fail("memory plan: tensor '", ranges[i].name, "' at offset ", lo, " is not ", plan.align, "-byte aligned");
     if (hi > plan.peak) fail("memory plan: tensor '", ranges[i].name, "' ends at byte ", hi, " past the arena of ", plan.peak);
+    if (plan.chunk && lo / plan.chunk != (hi - 1) / plan.chunk)
+      fail("memory plan: tensor '", ranges[i].name, "' (bytes ", lo, "-", hi, ") straddles two ", plan.chunk, "-byte chunks");
     // Only ranges that start before this one ends can overlap it; order is by start.
     for (size_t b = a + 1; b < n && ranges[order[b]].first <= ranges[i].last; ++b) {
       const size_t j = order[b];
