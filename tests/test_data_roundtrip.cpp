@@ -423,6 +423,13 @@ TEST(DataGenerator, DefaultDatasetIsCached) {
   EXPECT_TRUE(again.cached);
   EXPECT_EQ(again.train_split, d.train_split);
   EXPECT_LT(first, 120.0);
+  // Another size replaces it, and says what it replaced (a run may still be reading it).
+  ::testing::internal::CaptureStderr();
+  GeneratedDataset other = generate_default_dataset(base.string(), 0, 32, 64);
+  const std::string said = ::testing::internal::GetCapturedStderr();
+  EXPECT_FALSE(other.cached);
+  EXPECT_NE(said.find("another configuration (size 32x96)"), std::string::npos) << said;
+  EXPECT_NE(said.find("replacing it with size 32x64"), std::string::npos) << said;
   fs::remove_all(base);
 }
 

@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <mutex>
+#include <sstream>
 
 #include "host/common/error.h"
 #include "host/common/progress.h"
@@ -497,11 +498,29 @@ GeneratedDataset generate_default_dataset(const std::string& root, uint64_t seed
       have = read_text_file(marker.string());
     } catch (const Error&) {
     }
-    if (have == generation_marker(c)) {
+    const std::string want = generation_marker(c);
+    if (have == want) {
       GeneratedDataset d = dataset_paths(c);
       d.cached = true;
       return d;
     }
+    // Replacing it pulls the frames from under any run still reading them: say so, and what differs.
+    auto lines = [](const std::string& t) {
+      std::vector<std::string> v;
+      std::istringstream is(t);
+      for (std::string l; std::getline(is, l);) v.push_back(l);
+      return v;
+    };
+    const auto old_lines = lines(have), new_lines = lines(want);
+    std::string was, now;
+    for (size_t i = 0; i < std::max(old_lines.size(), new_lines.size()); ++i) {
+      const std::string a = i < old_lines.size() ? old_lines[i] : "", b = i < new_lines.size() ? new_lines[i] : "";
+      if (a != b) was += (was.empty() ? "" : ", ") + a, now += (now.empty() ? "" : ", ") + b;
+    }
+    std::fprintf(stderr,
+                 "vkdba: %s holds a generated dataset of another configuration (%s); replacing it with %s "
+                 "(use another --data folder to keep both)\n",
+                 root.c_str(), was.c_str(), now.c_str());
   }
   return generate_dataset(c);
 }
