@@ -260,8 +260,11 @@ TEST_F(ModelTest, TrainingStepGradientsMatchFiniteDifferencesWithBA) { check_ste
 
 // The options that change the graph: residual disparity heads (each finer logit adds the
 // upsampled coarser one) and both depths in the scale-0 synthesis.
+// The step is 3e-4: along pose_encoder.conv1.weight's gradient the loss bends within 1e-3 (the
+// differences read 0.0130 at 1e-3 and 0.0118 at 3e-3 against a gradient of 0.0162, on a machine
+// whose lavapipe rounds differently from the one the test was written on); at 3e-4 they agree.
 TEST_F(ModelTest, TrainingStepGradientsResidualHeadsNoBA) {
-  check_step(dev, BAMode::Off, 0.2, 1e-3, [](ModelConfig& c) { c.decoder.residual_heads = true; });
+  check_step(dev, BAMode::Off, 0.2, 3e-4, [](ModelConfig& c) { c.decoder.residual_heads = true; });
 }
 // (Residual heads with BA are not differenced: their initial depth, a sum of four random heads,
 // puts the tiny BA layer where its mask jumps dominate: the differences of ba.level3.mlp read

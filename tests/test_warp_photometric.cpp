@@ -153,7 +153,8 @@ TEST_F(WarpPhotometric, ForwardWithoutCoefficientsAndGradientSubsets) {
   rec.run();
   EXPECT_CLOSE(map_a.download(), to_double(map_b.download()), 1e-6);  // the coefficient writes may change contraction
   EXPECT_EQ(gdepth_all.download(), gdepth_only.download());
-  EXPECT_EQ(gpose_all.download(), gpose_only.download());
+  // Pose gradients are summed with float atomics, whose order differs between the two runs.
+  EXPECT_CLOSE(gpose_all.download(), to_double(gpose_only.download()), 1e-5);
   double norm = 0;
   for (float v : gdepth_all.download()) norm += std::abs(v);
   EXPECT_GT(norm, 1e-3);  // the scene gives gradients (the equalities above are not vacuous)
