@@ -3,6 +3,7 @@
 // and reuse makes the arena smaller than the sum of the tensors.
 #include <gtest/gtest.h>
 
+#include <functional>
 #include <random>
 
 #include "host/common/error.h"
@@ -17,6 +18,16 @@ static void expect_disjoint(const std::vector<LiveRange>& r, const MemoryPlan& p
       const bool mem = p.offsets[i] < p.offsets[j] + r[j].bytes && p.offsets[j] < p.offsets[i] + r[i].bytes;
       ASSERT_FALSE(time && mem) << r[i].name << " and " << r[j].name << " share memory while both live";
     }
+}
+
+// fn must throw a vkdba::Error whose message contains every needle (the tensors it names).
+static void expect_error_naming(const std::function<void()>& fn, const std::vector<std::string>& needles) {
+  try {
+    fn();
+    ADD_FAILURE() << "no error";
+  } catch (const vkdba::Error& e) {
+    for (const auto& n : needles) EXPECT_NE(std::string(e.what()).find(n), std::string::npos) << e.what();
+  }
 }
 
 TEST(Planner, ChainReusesTwoSlots) {
@@ -73,35 +84,18 @@ TEST(Planner, VerifyCatchesAConflict) {
   MemoryPlan p;
   p.offsets = {0, 256};
   p.peak = 1024;
-  try {
-    verify_plan(r, p);
-    FAIL() << "overlap not reported";
-  } catch (const vkdba::Error& e) {
-    EXPECT_NE(std::string(e.what()).find("'a'"), std::string::npos) << e.what();
-    EXPECT_NE(std::string(e.what()).find("'b'"), std::string::npos) << e.what();
-  }
+  expect_error_naming([&] { verify_plan(r, p); }, {"'a'", "'b'"});
   std::vector<LiveRange> bad = {{"c", 10, 4, 2}};
   EXPECT_THROW(plan_memory(bad), vkdba::Error);
   // A chunk boundary inside a tensor, and a tensor larger than a chunk, are both named.
   p.offsets = {0, 768};
   p.chunk = 1024;
   p.peak = 2048;
-  try {
-    verify_plan(r, p);
-    FAIL() << "straddle not reported";
-  } catch (const vkdba::Error& e) {
-    EXPECT_NE(std::string(e.what()).find("'b'"), std::string::npos) << e.what();
-  }
-  try {
-    plan_memory({{"big", 5000, 0, 1}}, 256, 4096);
-    FAIL() << "tensor over the chunk not reported";
-  } catch (const vkdba::Error& e) {
-    EXPECT_NE(std::string(e.what()).find("'big'"), std::string::npos) << e.what();
-  }
+  expect_error_naming([&] { verify_plan(r, p); }, {"'b'", "straddles"});
+  expect_error_naming([] { plan_memory({{"big", 5000, 0, 1}}, 256, 4096); }, {"'big'"});
 }
 
-TEST(Planner, ChunksHoldTheSamePlanWhenItFits) {
-  // Tensors that would straddle move to the next chunk, and the plan is still compact.
+TEST(Planner, TensorsThatWouldStraddleMoveToTheNextChunk) {
   std::vector<LiveRange> r;
   for (int i = 0; i < 12; ++i) r.push_back({"t" + std::to_string(i), 3 * 256, 0, 10});
   MemoryPlan p = plan_memory(r, 256, 1024);

@@ -9,6 +9,9 @@ namespace vkdba::graph {
 
 uint64_t align_up(uint64_t v, uint64_t a) { return (v + a - 1) / a * a; }
 
+// Whether bytes [lo, lo + n) cross a chunk boundary (never with chunk 0: one arena).
+static bool straddles(uint64_t lo, uint64_t n, uint64_t chunk) { return chunk && lo / chunk != (lo + n - 1) / chunk; }
+
 MemoryPlan plan_memory(const std::vector<LiveRange>& ranges, uint64_t align, uint64_t chunk) {
   MemoryPlan plan;
   plan.align = align;
@@ -44,9 +47,7 @@ MemoryPlan plan_memory(const std::vector<LiveRange>& ranges, uint64_t align, uin
         busy.push_back({plan.offsets[j], plan.offsets[j] + size[j]});
     std::sort(busy.begin(), busy.end());
     // A start that would straddle a chunk boundary moves to the boundary.
-    auto fit = [&](uint64_t at) {
-      return chunk && at / chunk != (at + size[i] - 1) / chunk ? (at / chunk + 1) * chunk : at;
-    };
+    auto fit = [&](uint64_t at) { return straddles(at, size[i], chunk) ? (at / chunk + 1) * chunk : at; };
     // Best fit: the smallest gap that holds it, else the end of the busy region.
     uint64_t best = UINT64_MAX, best_gap = UINT64_MAX, cursor = 0;
     for (auto& [lo, hi] : busy) {
@@ -76,7 +77,7 @@ void verify_plan(const std::vector<LiveRange>& ranges, const MemoryPlan& plan) {
     const uint64_t lo = plan.offsets[i], hi = lo + std::max<uint64_t>(ranges[i].bytes, 1);
     if (lo % plan.align) fail("memory plan: tensor '", ranges[i].name, "' at offset ", lo, " is not ", plan.align, "-byte aligned");
     if (hi > plan.peak) fail("memory plan: tensor '", ranges[i].name, "' ends at byte ", hi, " past the arena of ", plan.peak);
-    if (plan.chunk && lo / plan.chunk != (hi - 1) / plan.chunk)
+    if (straddles(lo, hi - lo, plan.chunk))
       fail("memory plan: tensor '", ranges[i].name, "' (bytes ", lo, "-", hi, ") straddles two ", plan.chunk, "-byte chunks");
     // Only ranges that start before this one ends can overlap it; order is by start.
     for (size_t b = a + 1; b < n && ranges[order[b]].first <= ranges[i].last; ++b) {

@@ -515,7 +515,10 @@ GeneratedDataset generate_default_dataset(const std::string& root, uint64_t seed
     std::string was, now;
     for (size_t i = 0; i < std::max(old_lines.size(), new_lines.size()); ++i) {
       const std::string a = i < old_lines.size() ? old_lines[i] : "", b = i < new_lines.size() ? new_lines[i] : "";
-      if (a != b) was += (was.empty() ? "" : ", ") + a, now += (now.empty() ? "" : ", ") + b;
+      if (a == b) continue;
+      const char* sep = was.empty() ? "" : ", ";
+      was += sep + a;
+      now += sep + b;
     }
     std::fprintf(stderr,
                  "vkdba: %s holds a generated dataset of another configuration (%s); replacing it with %s "
