@@ -270,6 +270,10 @@ TEST_F(ModelTest, TrainingStepGradientsResidualHeadsNoBA) {
 // puts the tiny BA layer where its mask jumps dominate: the differences of ba.level3.mlp read
 // 0.45, 1.13 and 0.87 at steps 1e-3, 3e-3 and 1e-2 against a gradient of 0.28. The heads'
 // graph is checked above, and the layer's gradients hold for any input depth.)
+// The photometric terms of scales 1-3 at their own sizes: downsampled images, scaled K.
+TEST_F(ModelTest, TrainingStepGradientsLossAtScaleResolutionNoBA) {
+  check_step(dev, BAMode::Off, 0.2, 1e-3, [](ModelConfig& c) { c.loss_at_scale_resolution = true; });
+}
 TEST_F(ModelTest, TrainingStepGradientsBothDepthsWithBA) {
   check_step(dev, BAMode::On, 0.6, 3e-3, [](ModelConfig& c) { c.synthesis = SynthesisDepth::Both; });
 }

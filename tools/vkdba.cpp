@@ -59,6 +59,9 @@ options:
   --synthesis-depth refined|network|both  depth the scale-0 view synthesis uses with BA (default refined)
   --smoothness-order 1|2  edge-aware smoothness of first (Monodepth2) or second differences
   --smoothness-weight X   base weight of the smoothness term (default 1e-3, Monodepth2's)
+  --loss-resolution input|scale  the photometric term of scales 1-3 at the input size from the
+                       upsampled disparity (default, Monodepth2's) or at each scale's own size on
+                       downsampled images (Monodepth's, SfMLearner's)
   --init-depth X       depth the disparity heads start at (default: sqrt(min * max depth); 0: Monodepth2's random bias)
   --depth-norm depth|disp|none  what BA and the warp see: depth / its mean, disparity / its mean, or raw depth
   --translation-scale X  t = X v for the pose network's 6-vector v (rotation stays 0.01 w)
@@ -98,7 +101,7 @@ struct Args {
   int depth_head = 0;
   double minutes = -1, ema = 0, prior_weight = 10, lr = 2e-4, lr_step_factor = 0.1, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
          init_depth = model::ModelConfig::kInitDepthGeometric;
-  std::string depth_norm = "depth", synthesis_depth = "refined";
+  std::string depth_norm = "depth", synthesis_depth = "refined", loss_resolution = "input";
   int smoothness_order = 1;
   double smoothness_weight = 1e-3;
   int epochs = 20, lr_step_epochs = 15, batch = 4, checkpoint_every = 100, picture_every = 100, val_every = 200, ba_iterations = 0;
@@ -114,11 +117,12 @@ struct Args {
 // The options that define a run's model, data and schedule. Training saves the ones given in the
 // run folder (options.txt), so eval, infer and --resume need only --run; options given on
 // their command line override the saved ones (and a checkpoint of another model is refused).
-constexpr std::array<const char*, 26> kRunFlags = {
+constexpr std::array<const char*, 27> kRunFlags = {
     "--data", "--preset", "--ba", "--batch", "--epochs", "--lr", "--lr-step-epochs", "--lr-step-factor",
     "--pose-lr-scale", "--max-depth", "--synthesis-depth", "--smoothness-order", "--smoothness-weight",
     "--init-depth", "--depth-norm", "--translation-scale", "--seed", "--frame-stride", "--data-seed",
-    "--decoder-bn", "--disp-heads", "--ba-iterations", "--decoder-channels", "--prior-weight", "--ba-depth-gradient", "--ema"};
+    "--decoder-bn", "--disp-heads", "--ba-iterations", "--decoder-channels", "--prior-weight", "--ba-depth-gradient", "--ema",
+    "--loss-resolution"};
 
 static Args parse(int argc, char** argv) {
   Args a;
@@ -161,6 +165,7 @@ static Args parse(int argc, char** argv) {
       else if (f == "--synthesis-depth") a.synthesis_depth = value("--synthesis-depth");
       else if (f == "--smoothness-order") a.smoothness_order = std::stoi(value("--smoothness-order"));
       else if (f == "--smoothness-weight") a.smoothness_weight = std::stod(value("--smoothness-weight"));
+      else if (f == "--loss-resolution") a.loss_resolution = value("--loss-resolution");
       else if (f == "--init-depth") a.init_depth = std::stod(value("--init-depth"));
       else if (f == "--depth-norm") a.depth_norm = value("--depth-norm");
       else if (f == "--translation-scale") a.translation_scale = std::stod(value("--translation-scale"));
@@ -208,6 +213,7 @@ static model::ModelConfig model_config(const Args& a) {
     fail("--smoothness-order takes 1 or 2, not ", a.smoothness_order);
   m.smoothness_order = a.smoothness_order;
   m.smoothness_weight = static_cast<float>(a.smoothness_weight);
+  m.loss_at_scale_resolution = choice("--loss-resolution", a.loss_resolution, std::array{"input", "scale"}) == 1;
   m.synthesis = model::parse_synthesis_depth(a.synthesis_depth);
   if (!m.ba_depth_gradient && m.synthesis == model::SynthesisDepth::Refined)
     fail("--ba-depth-gradient off with --synthesis-depth refined leaves the finest disparity head without a gradient: "

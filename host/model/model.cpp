@@ -5,6 +5,7 @@
 #include <cstring>
 #include <sstream>
 
+#include "host/data/intrinsics.h"
 #include "host/model/depth_ops.h"
 #include "host/model/nodes.h"
 #include "kernels/ba.h"
@@ -112,7 +113,7 @@ std::map<std::string, std::string> ModelConfig::to_metadata() const {
   m["model.depth_range"] = num(min_depth) + "," + num(max_depth);
   m["model.init_depth"] = num(init_depth);
   m["model.synthesis_depth"] = synthesis_depth_name(synthesis);
-  m["model.scales"] = std::to_string(scales);
+  m["model.scales"] = std::to_string(scales) + (loss_at_scale_resolution ? ";loss-at-scale" : "");
   m["model.translation_scale"] = num(translation_scale);
   m["model.depth_norm"] = depth_norm_name(depth_norm);
   m["model.smoothness_weight"] = num(smoothness_weight);
@@ -402,7 +403,7 @@ static BAOut ba_stage(Graph& g, Layers& L, const ModelConfig& cfg, const std::ve
 
 struct TrainHandles {
   Value frames, pairs, target, K, pose;
-  std::vector<Value> sources;
+  std::vector<Value> sources, K_scaled, disp_scale;
   std::vector<std::pair<std::string, Value>> terms;
   Value disp0, depth_out, warped0, pose_init, pose_out;
 };
@@ -439,10 +440,12 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   }
 
   std::vector<Value> depth(cfg.scales);
+  const bool at_scale = cfg.loss_at_scale_resolution;
   for (int s = 0; s < cfg.scales; ++s) {
     const std::string n = "depth_" + std::to_string(s);
-    Value d = s == 0 ? disps[0] : L.resize(n + ".up", disps[s], ops::Resample::Bilinear, H, W);
+    Value d = s == 0 || at_scale ? disps[s] : L.resize(n + ".up", disps[s], ops::Resample::Bilinear, H, W);
     depth[s] = normalised_depth(g, n, d, cfg);
+    if (s > 0 && at_scale) h.K_scaled.push_back(g.input("K_" + std::to_string(s), {B, 3, 3}));
   }
   Value T = T0, D_hat = depth[0];
   if (ba) {
@@ -456,20 +459,26 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   // The photometric and smoothness terms of one output scale, from depth D (normalised) and the
   // disparity whose smoothness is penalised.
   auto scale_terms = [&](int s, const std::string& tag, Value D, Value disp) {
+    const Shape& ds = g.shape(disps[s]);
+    Value img = s == 0 ? h.target : L.resize("target_" + std::to_string(s), h.target, ops::Resample::Area, ds[2], ds[3]);
+    // The images and K the warp sees: the input's, or at this scale's size.
+    const bool native = s > 0 && at_scale;
+    Value Ks = native ? h.K_scaled[s - 1] : h.K;
+    std::vector<Value> src = h.sources;
+    if (native)
+      for (int k = 0; k < S; ++k)
+        src[k] = L.resize("source_" + std::to_string(k) + "_" + tag, h.sources[k], ops::Resample::Area, ds[2], ds[3]);
     std::vector<Warped> w;
-    for (int k = 0; k < S; ++k)
-      w.push_back(warp(g, "warp_" + tag + "_" + std::to_string(k), h.sources[k], D, T, k, h.K));
+    for (int k = 0; k < S; ++k) w.push_back(warp(g, "warp_" + tag + "_" + std::to_string(k), src[k], D, T, k, Ks));
     ops::PhotometricLossOptions po = cfg.photometric;
     po.weight = 1.0f / cfg.scales;
     const std::string name = "photometric_" + tag;
-    Value l = photometric_loss(g, name, h.target, w, h.sources, po);
+    Value l = photometric_loss(g, name, native ? img : h.target, w, src, po);
     g.keep(l);
     h.terms.push_back({name, l});
     loss_terms.push_back(l);
     if (tag == "0") h.warped0 = w[0].image;
     // Edge-aware smoothness of the disparity at this scale, against the image at that scale.
-    const Shape& ds = g.shape(disps[s]);
-    Value img = s == 0 ? h.target : L.resize("target_" + std::to_string(s), h.target, ops::Resample::Area, ds[2], ds[3]);
     // On the disparity divided by its per-image mean (Monodepth2's norm_disp): the photometric
     // term is blind to the depth's scale (the warp sees mean-normalised depth), so a smoothness
     // term on the raw disparity would be the only pull on that scale, towards disp -> 0, which
@@ -494,6 +503,7 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   Value total = total_loss(g, loss_terms);
   h.terms.push_back({"loss", total});
   h.disp0 = disps[0];
+  if (at_scale) h.disp_scale.assign(disps.begin() + 1, disps.begin() + cfg.scales);
   h.depth_out = D_hat;
   h.pose_init = T0;
   h.pose_out = T;
@@ -515,6 +525,8 @@ TrainModel::TrainModel(Device& dev, graph::ParamStore& params, const ModelConfig
   in_K_ = h.K;
   in_pose_ = h.pose;
   in_sources_ = h.sources;
+  in_K_scaled_ = h.K_scaled;
+  disp_scale_ = h.disp_scale;
   terms = h.terms;
   disp0 = h.disp0;
   depth_out = h.depth_out;
@@ -530,6 +542,17 @@ void TrainModel::upload(const StepInputs& in) {
   exec_->tensor(in_target_).upload(in.target);
   for (size_t s = 0; s < in_sources_.size(); ++s) exec_->tensor(in_sources_[s]).upload(in.sources.at(s));
   exec_->tensor(in_K_).upload(in.K);
+  for (size_t i = 0; i < in_K_scaled_.size(); ++i) {
+    const Shape& ds = graph_->shape(disp_scale_[i]);
+    std::vector<float> k(in.K.size());
+    for (size_t b = 0; b * 9 < in.K.size(); ++b) {
+      Eigen::Matrix3d K;
+      for (int r = 0; r < 9; ++r) K(r / 3, r % 3) = in.K[b * 9 + r];
+      const Eigen::Matrix3d Ks = data::scale_intrinsics(K, double(ds[3]) / cfg_.width, double(ds[2]) / cfg_.height);
+      for (int r = 0; r < 9; ++r) k[b * 9 + r] = static_cast<float>(Ks(r / 3, r % 3));
+    }
+    exec_->tensor(in_K_scaled_[i]).upload(k);
+  }
   if (in_pose_.valid()) exec_->tensor(in_pose_).upload(in.pose);
 }
 

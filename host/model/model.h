@@ -79,6 +79,10 @@ struct ModelConfig {
   float translation_scale = 0.01f;  // t = translation_scale * v
   DepthNorm depth_norm = DepthNorm::DepthMean;  // what BA and the warp see (see DepthNorm)
   int scales = 4;
+  // Where the photometric term of scales 1-3 is computed: at the input size from the upsampled
+  // disparity (Monodepth2), or at the scale's own size on area-downsampled images and scaled K
+  // (Monodepth, SfMLearner), whose wider basin reaches flows of several input pixels.
+  bool loss_at_scale_resolution = false;
   float smoothness_weight = 1e-3f;
   // 1: Monodepth2's first differences; 2: second differences, which leave a ground plane's
   // disparity (linear in the row) unpenalised, as SfMLearner and GeoNet do.
@@ -137,6 +141,7 @@ class TrainModel {
   std::unique_ptr<graph::Executor> exec_;
   graph::Value in_frames_, in_pairs_, in_target_, in_K_, in_pose_;
   std::vector<graph::Value> in_sources_;
+  std::vector<graph::Value> in_K_scaled_, disp_scale_;  // K and disparity at scales 1.. (loss_at_scale_resolution only)
 };
 
 // Forward-only graphs for evaluation (batch-norm in evaluation mode), sharing the parameters.
