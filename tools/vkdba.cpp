@@ -50,7 +50,7 @@ options:
   --minutes M          stop after M minutes of training in this run (default: no limit)
   --epochs N           stop after N epochs (default 20, Monodepth2's: 1000 steps on the default data)
   --batch N            batch size (default 4)
-  --lr X               Adam learning rate (default 2e-4)
+  --lr X               Adam learning rate (default: the preset's; cpu 4e-4, paper 2e-4, Monodepth2's)
   --lr-step-epochs N   multiply the learning rate by --lr-step-factor every N epochs
                        (default 15, Monodepth2's schedule; 0: off)
   --lr-step-factor X   (default 0.1)
@@ -99,7 +99,7 @@ struct Args {
   std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "prior", out, test_split;
   int64_t steps = 0, profile_step = -1, max_images = -1;
   int depth_head = 0;
-  double minutes = -1, ema = 0, prior_weight = 10, lr = 2e-4, lr_step_factor = 0.1, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
+  double minutes = -1, ema = 0, prior_weight = 10, lr = 0, lr_step_factor = 0.1, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
          init_depth = model::ModelConfig::kInitDepthGeometric;
   std::string depth_norm = "depth", synthesis_depth = "refined", loss_resolution = "input";
   int smoothness_order = 1;
@@ -195,6 +195,7 @@ static Args parse(int argc, char** argv) {
     }
   }
   if (a.minutes < 0) a.minutes = 0;
+  if (a.lr < 0) fail("--lr takes a positive rate, not ", a.lr);
   if (a.run.empty()) a.run = "runs/" + a.preset + "-ba-" + a.ba;
   return a;
 }
@@ -441,7 +442,9 @@ static int run(const Args& a) {
     tc.steps = a.steps;
     tc.minutes = a.minutes;
     tc.epochs = a.epochs;
-    tc.lr = static_cast<float>(a.lr);
+    // The cpu preset's 1000 steps learn depth faster at twice Monodepth2's rate: over three seeds
+    // 0.225 / 0.236 / 0.250 against 0.239 / 0.239 / 0.247 at 2e-4 (docs/results.md, session 9).
+    tc.lr = static_cast<float>(a.lr > 0 ? a.lr : a.preset == "cpu" ? 4e-4 : 2e-4);
     tc.lr_step_epochs = a.lr_step_epochs;
     tc.lr_step_factor = static_cast<float>(a.lr_step_factor);
     tc.pose_lr_scale = static_cast<float>(a.pose_lr_scale);
