@@ -99,7 +99,7 @@ struct Args {
   std::string command = "all", run, data = "runs/data", preset = "cpu", ba = "prior", out, test_split;
   int64_t steps = 0, profile_step = -1, max_images = -1;
   int depth_head = 0;
-  double minutes = -1, ema = 0, prior_weight = 10, lr = 0, lr_step_factor = 0.1, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
+  double minutes = -1, ema = 0, prior_weight = 10, lr = 0 /* the preset's */, lr_step_factor = 0.1, pose_lr_scale = 1, max_depth = 100, translation_scale = 0.01,
          init_depth = model::ModelConfig::kInitDepthGeometric;
   std::string depth_norm = "depth", synthesis_depth = "refined", loss_resolution = "input";
   int smoothness_order = 1;
@@ -158,7 +158,10 @@ static Args parse(int argc, char** argv) {
       else if (f == "--minutes") a.minutes = std::stod(value("--minutes"));
       else if (f == "--epochs") a.epochs = std::stoi(value("--epochs"));
       else if (f == "--batch") a.batch = std::stoi(value("--batch"));
-      else if (f == "--lr") a.lr = std::stod(value("--lr"));
+      else if (f == "--lr") {
+        a.lr = std::stod(value("--lr"));
+        if (!(a.lr > 0)) fail("--lr takes a positive rate, not ", a.lr);
+      }
       else if (f == "--lr-step-epochs") a.lr_step_epochs = std::stoi(value("--lr-step-epochs"));
       else if (f == "--lr-step-factor") a.lr_step_factor = std::stod(value("--lr-step-factor"));
       else if (f == "--max-depth") a.max_depth = std::stod(value("--max-depth"));
@@ -195,7 +198,6 @@ static Args parse(int argc, char** argv) {
     }
   }
   if (a.minutes < 0) a.minutes = 0;
-  if (a.lr < 0) fail("--lr takes a positive rate, not ", a.lr);
   if (a.run.empty()) a.run = "runs/" + a.preset + "-ba-" + a.ba;
   return a;
 }

@@ -403,7 +403,8 @@ static BAOut ba_stage(Graph& g, Layers& L, const ModelConfig& cfg, const std::ve
 
 struct TrainHandles {
   Value frames, pairs, target, K, pose;
-  std::vector<Value> sources, K_scaled, disp_scale;
+  std::vector<Value> sources;
+  std::vector<ScaledK> K_scaled;
   std::vector<std::pair<std::string, Value>> terms;
   Value disp0, depth_out, warped0, pose_init, pose_out;
 };
@@ -445,7 +446,9 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
     const std::string n = "depth_" + std::to_string(s);
     Value d = s == 0 || at_scale ? disps[s] : L.resize(n + ".up", disps[s], ops::Resample::Bilinear, H, W);
     depth[s] = normalised_depth(g, n, d, cfg);
-    if (s > 0 && at_scale) h.K_scaled.push_back(g.input("K_" + std::to_string(s), {B, 3, 3}));
+    if (s > 0 && at_scale)
+      h.K_scaled.push_back({g.input("K_" + std::to_string(s), {B, 3, 3}), static_cast<int>(g.shape(d)[2]),
+                            static_cast<int>(g.shape(d)[3])});
   }
   Value T = T0, D_hat = depth[0];
   if (ba) {
@@ -463,7 +466,7 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
     Value img = s == 0 ? h.target : L.resize("target_" + std::to_string(s), h.target, ops::Resample::Area, ds[2], ds[3]);
     // The images and K the warp sees: the input's, or at this scale's size.
     const bool native = s > 0 && at_scale;
-    Value Ks = native ? h.K_scaled[s - 1] : h.K;
+    Value Ks = native ? h.K_scaled[s - 1].K : h.K;
     std::vector<Value> src = h.sources;
     if (native)
       for (int k = 0; k < S; ++k)
@@ -503,7 +506,6 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   Value total = total_loss(g, loss_terms);
   h.terms.push_back({"loss", total});
   h.disp0 = disps[0];
-  if (at_scale) h.disp_scale.assign(disps.begin() + 1, disps.begin() + cfg.scales);
   h.depth_out = D_hat;
   h.pose_init = T0;
   h.pose_out = T;
@@ -526,7 +528,6 @@ TrainModel::TrainModel(Device& dev, graph::ParamStore& params, const ModelConfig
   in_pose_ = h.pose;
   in_sources_ = h.sources;
   in_K_scaled_ = h.K_scaled;
-  disp_scale_ = h.disp_scale;
   terms = h.terms;
   disp0 = h.disp0;
   depth_out = h.depth_out;
@@ -542,16 +543,15 @@ void TrainModel::upload(const StepInputs& in) {
   exec_->tensor(in_target_).upload(in.target);
   for (size_t s = 0; s < in_sources_.size(); ++s) exec_->tensor(in_sources_[s]).upload(in.sources.at(s));
   exec_->tensor(in_K_).upload(in.K);
-  for (size_t i = 0; i < in_K_scaled_.size(); ++i) {
-    const Shape& ds = graph_->shape(disp_scale_[i]);
+  for (const ScaledK& sk : in_K_scaled_) {
     std::vector<float> k(in.K.size());
     for (size_t b = 0; b * 9 < in.K.size(); ++b) {
       Eigen::Matrix3d K;
       for (int r = 0; r < 9; ++r) K(r / 3, r % 3) = in.K[b * 9 + r];
-      const Eigen::Matrix3d Ks = data::scale_intrinsics(K, double(ds[3]) / cfg_.width, double(ds[2]) / cfg_.height);
+      const Eigen::Matrix3d Ks = data::scale_intrinsics(K, double(sk.w) / cfg_.width, double(sk.h) / cfg_.height);
       for (int r = 0; r < 9; ++r) k[b * 9 + r] = static_cast<float>(Ks(r / 3, r % 3));
     }
-    exec_->tensor(in_K_scaled_[i]).upload(k);
+    exec_->tensor(sk.K).upload(k);
   }
   if (in_pose_.valid()) exec_->tensor(in_pose_).upload(in.pose);
 }

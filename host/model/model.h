@@ -119,6 +119,12 @@ StepInputs make_step_inputs(const data::Batch& b, const ModelConfig& cfg);
 // The networks' input normalisation (Monodepth2's): (x - 0.45) / 0.225.
 constexpr float kImageMean = 0.45f, kImageStd = 0.225f;
 
+// A graph input for K at a coarser scale's size (h x w), filled from StepInputs::K.
+struct ScaledK {
+  graph::Value K;
+  int h, w;
+};
+
 // The training graph of the whole model.
 class TrainModel {
  public:
@@ -141,7 +147,7 @@ class TrainModel {
   std::unique_ptr<graph::Executor> exec_;
   graph::Value in_frames_, in_pairs_, in_target_, in_K_, in_pose_;
   std::vector<graph::Value> in_sources_;
-  std::vector<graph::Value> in_K_scaled_, disp_scale_;  // K and disparity at scales 1.. (loss_at_scale_resolution only)
+  std::vector<ScaledK> in_K_scaled_;  // scales 1.. (loss_at_scale_resolution only)
 };
 
 // Forward-only graphs for evaluation (batch-norm in evaluation mode), sharing the parameters.
