@@ -11,7 +11,13 @@
 #include "host/model/model.h"
 #include "host/model/networks.h"
 #include "host/model/nodes.h"
+#include "kernels/ba_ref.h"
 #include "kernels/basic.h"
+#include "kernels/photometric_ref.h"
+#include "kernels/resample_ref.h"
+#include "kernels/se3_ops_ref.h"
+#include "kernels/smoothness_ref.h"
+#include "kernels/warp_ref.h"
 #include "tests/support/testing.h"
 
 using namespace vkdba;
@@ -343,11 +349,128 @@ TEST_F(ModelTest, BADepthGradientOffStopsTheLayersDepthGradient) {
 }
 
 // The loss-side chain alone, piece by piece: disparity -> depth -> mean normalisation -> warp ->
-// photometric, and the smoothness term, each against finite differences.
+// photometric, and the smoothness term. The device's gradient is compared with the chain's
+// gradient computed in double on the CPU references (their backward functions, each checked
+// against differences in its own test), and that reference gradient with central differences
+// of the double loss. Differences of the float loss cannot do this job: along x's gradient the
+// loss changes by 2 eps |grad| ~ 1e-5 over a step, while its float32 rounding moves with the
+// machine's summation order by ~1e-7 to 1e-6, so the quotient was off by up to 7% on some CPUs
+// while the gradient was right to 1e-5.
 enum class Chain { Depth, Disp, DispNorm, DispNormUp, Smooth, All };
 
+struct ChainProblem {
+  static constexpr int B = 2, S = 2, H = 24, W = 32;
+  Chain chain;
+  std::vector<double> target, K;
+  std::vector<std::vector<double>> src;
+  bool photometric() const { return chain != Chain::Smooth; }
+  bool smooth() const { return chain == Chain::Smooth || chain == Chain::All; }
+  bool disparity() const { return chain != Chain::Depth; }
+  bool normalised() const { return chain == Chain::DispNorm || chain == Chain::DispNormUp || chain == Chain::All; }
+};
+
+struct ChainRef {
+  double loss = 0;
+  std::vector<double> gx, gp;               // dL/dx, dL/dpv
+  std::vector<std::vector<double>> masks;   // the warp's validity masks (the loss's only jumps)
+};
+
+// The chain in double: its loss and, by the references' backward functions, its gradient.
+static ChainRef chain_ref(const ChainProblem& q, const std::vector<double>& x, const std::vector<double>& pv) {
+  const int B = q.B, S = q.S, H = q.H, W = q.W;
+  const size_t n = size_t(B) * H * W, hw = size_t(H) * W;
+  const double a = double(1.0f / 100.0f), b = double(1.0f / 0.1f - 1.0f / 100.0f);  // disp_to_depth(0.1, 100)
+  ChainRef r;
+  r.gx.assign(n, 0);
+  r.gp.assign(pv.size(), 0);
+  std::vector<double> u = x;
+  if (q.chain == Chain::DispNormUp)
+    u = ref::resample_forward(true, B, H / 2, W / 2, H, W, ref::ba_area_down(x, B, H, W, H / 2, W / 2));
+  std::vector<double> d = u;
+  if (q.disparity())
+    for (auto& v : d) v = 1 / (a + b * v);
+  std::vector<double> mean(B, 1), y = d;
+  if (q.normalised())
+    for (int i = 0; i < B; ++i) {
+      double s = 0;
+      for (size_t k = 0; k < hw; ++k) s += d[i * hw + k];
+      mean[i] = s / hw + 1e-7;
+      for (size_t k = 0; k < hw; ++k) y[i * hw + k] = d[i * hw + k] / mean[i];
+    }
+  if (q.photometric()) {
+    std::vector<double> pose(size_t(B) * S * 16);
+    for (int k = 0; k < B * S; ++k) {
+      const auto P = ref::pose_vec_pose<double>({pv[6 * k], pv[6 * k + 1], pv[6 * k + 2], pv[6 * k + 3], pv[6 * k + 4], pv[6 * k + 5]});
+      std::copy(P.begin(), P.end(), pose.begin() + 16 * k);
+    }
+    const ref::ImageDims id{B, 3, H, W};
+    std::vector<std::vector<double>> warped(S), maps(S), gmaps(S, std::vector<double>(n, 0));
+    r.masks.resize(S);
+    for (int s = 0; s < S; ++s) {
+      ref::warp_forward({B, 3, H, W, S, s}, q.src[s], y, pose, q.K, warped[s], r.masks[s]);
+      maps[s] = ref::photometric_map(id, warped[s], q.target, 0.85);
+    }
+    r.loss += ref::photometric_loss(maps, {}, r.masks, ref::LossOptions{}, &gmaps);
+    std::vector<double> gy(n, 0), gpose(pose.size(), 0), none;
+    for (int s = 0; s < S; ++s) {
+      std::vector<double> gw(warped[s].size(), 0);
+      ref::photometric_map_backward(id, warped[s], q.target, gmaps[s], 0.85, gw);
+      ref::warp_backward({B, 3, H, W, S, s}, q.src[s], y, pose, q.K, gw, none, gy, gpose);
+    }
+    for (int k = 0; k < B * S; ++k) {
+      ref::Pose<double> gT;
+      std::copy_n(gpose.begin() + 16 * k, 16, gT.begin());
+      std::array<double, 6> g6{};
+      ref::pose_vec_pose_backward<double>({pv[6 * k], pv[6 * k + 1], pv[6 * k + 2], pv[6 * k + 3], pv[6 * k + 4], pv[6 * k + 5]}, gT, g6);
+      for (int e = 0; e < 6; ++e) r.gp[6 * k + e] += g6[e];
+    }
+    std::vector<double> gd = gy;
+    if (q.normalised())  // y = d / m: gd = (gy - mean(gy * y)) / m
+      for (int i = 0; i < B; ++i) {
+        double s = 0;
+        for (size_t k = 0; k < hw; ++k) s += gy[i * hw + k] * y[i * hw + k];
+        for (size_t k = 0; k < hw; ++k) gd[i * hw + k] = (gy[i * hw + k] - s / hw) / mean[i];
+      }
+    std::vector<double> gu = gd;
+    if (q.disparity())
+      for (size_t k = 0; k < n; ++k) gu[k] = -b * d[k] * d[k] * gd[k];
+    if (q.chain == Chain::DispNormUp) ref::ba_area_down_adjoint(ref::resample_backward(true, B, H / 2, W / 2, H, W, gu), B, H, W, H / 2, W / 2, r.gx);
+    else
+      for (size_t k = 0; k < n; ++k) r.gx[k] += gu[k];
+  }
+  if (q.smooth()) {
+    r.loss += ref::smoothness(x, q.target, B, 3, H, W, 0.1);
+    ref::smoothness_backward(x, q.target, B, 3, H, W, 0.1, r.gx);
+  }
+  return r;
+}
+
+// The reference gradient against central differences of the double loss along a direction v.
+// The step is small enough that no sample crosses the image border (the validity mask, the
+// loss's only jumps, is the same at both ends: checked, not assumed).
+static void expect_ref_directional(const ChainProblem& q, const std::vector<double>& x, const std::vector<double>& pv,
+                                   const ChainRef& r, bool along_x, const std::vector<double>& v, const char* what) {
+  const double h = 1e-6;
+  auto moved = [&](double t) {
+    auto xm = x, pm = pv;
+    auto& target = along_x ? xm : pm;
+    for (size_t i = 0; i < v.size(); ++i) target[i] += t * v[i];
+    return chain_ref(q, xm, pm);
+  };
+  const ChainRef up = moved(h), down = moved(-h);
+  ASSERT_EQ(up.masks, r.masks) << what << ": a sample crossed the border within the step";
+  ASSERT_EQ(down.masks, r.masks) << what << ": a sample crossed the border within the step";
+  const auto& g = along_x ? r.gx : r.gp;
+  double analytic = 0;
+  for (size_t i = 0; i < v.size(); ++i) analytic += g[i] * v[i];
+  const double fd = (up.loss - down.loss) / (2 * h);
+  // Relative 1e-5, with a floor for the double loss's own rounding over the step (~1e-16 / h).
+  EXPECT_WITHIN(fd, analytic, 1e-5 * std::abs(analytic) + 1e-9) << what << ": the double reference's gradient";
+}
+
 static void check_chain(Device& dev, Chain chain) {
-  const int B = 2, S = 2, H = 24, W = 32;
+  ChainProblem q{chain};
+  const int B = q.B, S = q.S, H = q.H, W = q.W;
   ParamStore ps;
   Graph g(ps);
   Layers L(g, 0, true);
@@ -355,8 +478,9 @@ static void check_chain(Device& dev, Chain chain) {
   for (size_t i = 0; i < dv.size(); ++i) dv[i] = 1.0f + 0.3f * std::sin(0.1f * i);
   if (chain != Chain::Depth)
     for (auto& d : dv) d = 0.1f + 0.05f * d;  // a sigmoid disparity
+  const auto pvals = random_floats(B * S * 6, 3, -2, 2);
   Value x = g.param("x", {B, 1, H, W}, dv);
-  Value pv = g.param("pv", {B * S, 6}, random_floats(B * S * 6, 3, -2, 2));
+  Value pv = g.param("pv", {B * S, 6}, pvals);
   Value target = g.input("target", {B, 3, H, W}), K = g.input("K", {B, 3, 3});
   std::vector<Value> src = {g.input("s0", {B, 3, H, W}), g.input("s1", {B, 3, H, W})};
   Value depth = x;
@@ -364,42 +488,55 @@ static void check_chain(Device& dev, Chain chain) {
     Value small = L.resize("down", x, ops::Resample::Area, H / 2, W / 2);
     depth = L.resize("up", small, ops::Resample::Bilinear, H, W);
   }
-  if (chain != Chain::Depth) depth = disp_to_depth(g, "d2d", chain == Chain::DispNormUp ? depth : x, 0.1f, 100.0f);
-  if (chain == Chain::DispNorm || chain == Chain::DispNormUp || chain == Chain::All) depth = mean_norm(g, "norm", depth);
+  if (q.disparity()) depth = disp_to_depth(g, "d2d", depth, 0.1f, 100.0f);
+  if (q.normalised()) depth = mean_norm(g, "norm", depth);
   Value T = pose_vec(g, "pose_vec", pv, B, S);
   std::vector<Value> terms;
-  if (chain != Chain::Smooth) {
+  if (q.photometric()) {
     std::vector<Warped> w;
     for (int s = 0; s < S; ++s) w.push_back(warp(g, "warp" + std::to_string(s), src[s], depth, T, s, K));
     ops::PhotometricLossOptions po;
     terms.push_back(photometric_loss(g, "photo", target, w, src, po));
   }
-  if (chain == Chain::Smooth || chain == Chain::All) terms.push_back(smoothness(g, "smooth", x, target, 0.1f));
+  if (q.smooth()) terms.push_back(smoothness(g, "smooth", x, target, 0.1f));
   total_loss(g, terms);
   Executor ex(dev, g);
-  ex.tensor(target).upload(pattern(B, H, W, 0.0, 1));
-  ex.tensor(src[0]).upload(pattern(B, H, W, -1.5, 1));
-  ex.tensor(src[1]).upload(pattern(B, H, W, 1.5, 1));
+  const auto tv = pattern(B, H, W, 0.0, 1), s0 = pattern(B, H, W, -1.5, 1), s1 = pattern(B, H, W, 1.5, 1);
+  ex.tensor(target).upload(tv);
+  ex.tensor(src[0]).upload(s0);
+  ex.tensor(src[1]).upload(s1);
   std::vector<float> kv;
   for (int b = 0; b < B; ++b) kv.insert(kv.end(), {0.8f * W, 0, 0.5f * (W - 1), 0, 0.8f * W, 0.5f * (H - 1), 0, 0, 1});
   ex.tensor(K).upload(kv);
   Recorder rec(dev);
   ex.record(rec);
   rec.run();
-  const auto base = ps.values().download();
-  auto loss_at = [&](const std::vector<float>& v) {
-    ps.values().upload(v);
-    Recorder r(dev);
-    ex.record_forward(r);
-    r.run();
-    return static_cast<double>(ex.tensor(g.loss()).download()[0]);
-  };
-  int compared = 0;
-  for (const char* name : {"x", "pv"}) {
-    if (chain == Chain::Smooth && std::string(name) == "pv") continue;
-    SCOPED_TRACE("chain " + std::to_string(static_cast<int>(chain)));
-    expect_directional(ps, name, loss_at, base, 1e-3, 0.06, &compared);
+
+  q.target = to_double(tv);
+  q.src = {to_double(s0), to_double(s1)};
+  q.K = to_double(kv);
+  const auto xd = to_double(dv), pd = to_double(pvals);
+  const ChainRef r = chain_ref(q, xd, pd);
+  SCOPED_TRACE("chain " + std::to_string(static_cast<int>(chain)));
+  EXPECT_WITHIN(ex.tensor(g.loss()).download()[0], r.loss, 1e-5 * r.loss) << "the loss";
+  // Float against double through a bilinear warp and an L1 + SSIM loss: observed <= 4e-5 of
+  // the largest gradient element (docs/testing.md has the margins).
+  EXPECT_CLOSE(ps.grad("x").download(), r.gx, 2e-4) << "dL/dx";
+  if (q.photometric()) {
+    EXPECT_CLOSE(ps.grad("pv").download(), r.gp, 2e-4) << "dL/dpv";
   }
+  // The reference itself, along its own gradient and along a fixed dense direction.
+  auto unit = [](std::vector<double> v) {
+    double s = 0;
+    for (double e : v) s += e * e;
+    for (auto& e : v) e /= std::sqrt(s);
+    return v;
+  };
+  std::vector<double> dense(xd.size());
+  for (size_t i = 0; i < dense.size(); ++i) dense[i] = std::sin(0.61 * i + 0.3);
+  expect_ref_directional(q, xd, pd, r, true, unit(r.gx), "x, along the gradient");
+  expect_ref_directional(q, xd, pd, r, true, unit(dense), "x, a dense direction");
+  if (q.photometric()) expect_ref_directional(q, xd, pd, r, false, unit(r.gp), "pv, along the gradient");
 }
 
 TEST_F(ModelTest, LossChainGradients) {

@@ -2,11 +2,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <unistd.h>
 #include <memory>
+#include <mutex>
 #include <random>
+#include <sstream>
+#include <unistd.h>
 
 namespace vkdba::testing {
 
@@ -53,6 +56,55 @@ double scaled_error(std::span<const float> got, std::span<const double> want, do
   return err / mag;
 }
 
+void record_margin(const char* file, int line, double observed, double tol) {
+  static const char* dir = std::getenv("VKDBA_MARGINS");
+  if (!dir || !*dir) return;
+  static std::mutex mu;
+  static FILE* out = [] {
+    std::filesystem::create_directories(dir);
+    const std::string exe = std::filesystem::read_symlink("/proc/self/exe").filename().string();
+    const std::string p = std::string(dir) + "/" + exe + "-" + std::to_string(::getpid()) + ".tsv";
+    return std::fopen(p.c_str(), "a");
+  }();
+  if (!out) return;
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  const std::string test = info ? std::string(info->test_suite_name()) + "." + info->name() : "(none)";
+  std::lock_guard<std::mutex> lock(mu);
+  std::fprintf(out, "%s\t%s:%d\t%.6g\t%.6g\n", test.c_str(), std::filesystem::path(file).filename().c_str(), line,
+               observed, tol);
+  std::fflush(out);
+}
+
+static std::string margin_text(double observed, double tol) {
+  std::ostringstream s;
+  s << "observed " << observed << ", tolerance " << tol;
+  if (tol > 0) s << " (margin " << observed / tol << ")";
+  return s.str();
+}
+
+::testing::AssertionResult WithinAt::operator()(const char* a_expr, const char* b_expr, const char* tol_expr, double a,
+                                                double b, double tol) const {
+  const double e = std::abs(a - b);
+  record_margin(file, line, std::isnan(e) ? INFINITY : e, tol);
+  if (e <= tol) return ::testing::AssertionSuccess();
+  std::ostringstream s;
+  s.precision(17);
+  s << "|" << a_expr << " - " << b_expr << "| <= " << tol_expr << " fails: " << a_expr << " = " << a << ", " << b_expr
+    << " = " << b << "; " << margin_text(e, tol);
+  return ::testing::AssertionFailure() << s.str();
+}
+
+::testing::AssertionResult CloseAt::operator()(const char* got_expr, const char* want_expr, const char* tol_expr,
+                                               std::span<const float> got, std::span<const double> want,
+                                               double tol) const {
+  const double e = scaled_error(got, want);
+  record_margin(file, line, e, tol);
+  if (e <= tol) return ::testing::AssertionSuccess();
+  return ::testing::AssertionFailure() << "comparing " << got_expr << " with " << want_expr << " (tolerance " << tol_expr
+                                       << ", sizes " << got.size() << " and " << want.size()
+                                       << "): scaled error " << margin_text(e, tol);
+}
+
 std::vector<double> numeric_gradient(const std::function<double(const std::vector<double>&)>& f,
                                      std::vector<double> x, double h) {
   std::vector<double> g(x.size());
@@ -79,7 +131,8 @@ void expect_gradient(const std::function<double(const std::vector<double>&)>& f,
     double e = std::abs(num[i] - grad[i]);
     if (e > err || std::isnan(e)) { err = std::isnan(e) ? INFINITY : e; worst = i; }
   }
-  EXPECT_LE(err / mag, tol) << what << ": worst index " << worst << " analytic " << grad[worst] << " numeric "
+  record_margin(__FILE__, __LINE__, err / mag, tol);
+  EXPECT_LE(err / mag, tol) << what << ": " << margin_text(err / mag, tol) << ", worst index " << worst << " analytic " << grad[worst] << " numeric "
                             << num[worst];
 }
 

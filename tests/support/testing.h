@@ -31,8 +31,36 @@ std::vector<float> to_float(std::span<const double> v);
 
 // max |got - want| / max(max |want|, floor): the error relative to the output's magnitude.
 double scaled_error(std::span<const float> got, std::span<const double> want, double floor = 1e-6);
-#define EXPECT_CLOSE(got, want, tol) \
-  EXPECT_LE(::vkdba::testing::scaled_error(got, want), tol) << "comparing " #got " with " #want
+
+// Every tolerance check records its margin, observed error / tolerance: with VKDBA_MARGINS=DIR
+// each test process appends "test, file:line, observed, tolerance" rows to a file in DIR, so
+// that runs under several drivers and settings can be summarised (tools/margins.py). On failure
+// the message gives the observed error, the tolerance and the margin.
+void record_margin(const char* file, int line, double observed, double tol);
+
+struct WithinAt {
+  const char* file;
+  int line;
+  ::testing::AssertionResult operator()(const char* a_expr, const char* b_expr, const char* tol_expr, double a, double b,
+                                        double tol) const;
+};
+struct CloseAt {
+  const char* file;
+  int line;
+  ::testing::AssertionResult operator()(const char* got_expr, const char* want_expr, const char* tol_expr,
+                                        std::span<const float> got, std::span<const double> want, double tol) const;
+};
+
+// |got - want| <= tol, recorded.
+#define EXPECT_WITHIN(got, want, tol) EXPECT_PRED_FORMAT3((::vkdba::testing::WithinAt{__FILE__, __LINE__}), got, want, tol)
+#define ASSERT_WITHIN(got, want, tol) ASSERT_PRED_FORMAT3((::vkdba::testing::WithinAt{__FILE__, __LINE__}), got, want, tol)
+// gtest's own near-checks, re-pointed so that they are recorded too (same meaning).
+#undef EXPECT_NEAR
+#undef ASSERT_NEAR
+#define EXPECT_NEAR(a, b, tol) EXPECT_WITHIN(a, b, tol)
+#define ASSERT_NEAR(a, b, tol) ASSERT_WITHIN(a, b, tol)
+// scaled_error(got, want) <= tol, recorded.
+#define EXPECT_CLOSE(got, want, tol) EXPECT_PRED_FORMAT3((::vkdba::testing::CloseAt{__FILE__, __LINE__}), got, want, tol)
 
 // Central differences of f at x: df/dx_i = (f(x + h e_i) - f(x - h e_i)) / 2h.
 std::vector<double> numeric_gradient(const std::function<double(const std::vector<double>&)>& f,
