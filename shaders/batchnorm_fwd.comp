@@ -27,9 +27,12 @@ void main() {
   const float count = float(M);
   float mean, invstd;
   if (TRAIN != 0) {
+    // Sums of x - x0, x0 the channel's first value: a mean far from zero keeps its digits (a
+    // constant channel's mean is x0 exactly), and the output below is (x - mean) * a.
+    const float x0 = texelFetch(X, c * p.HW).x;
     float s = 0.0;
-    for (Cursor e = first(lid); e.n < p.N; advance(e, wg)) s += texelFetch(X, index_of(e, c)).x;
-    mean = block_sum(s) / count;
+    for (Cursor e = first(lid); e.n < p.N; advance(e, wg)) s += texelFetch(X, index_of(e, c)).x - x0;
+    mean = x0 + block_sum(s) / count;
     float q = 0.0;
     for (Cursor e = first(lid); e.n < p.N; advance(e, wg)) {
       float d = texelFetch(X, index_of(e, c)).x - mean;
@@ -50,9 +53,11 @@ void main() {
     save[c] = mean;
     save[p.C + c] = invstd;
   }
-  const float a = texelFetch(Gamma, c).x * invstd, b = texelFetch(Beta, c).x - mean * a;
+  // (x - mean) * a + beta, not x * a + (beta - mean * a): with a small variance a is large
+  // (1/sqrt(eps) ~ 316 for a constant channel) and x * a, mean * a would cancel to a few digits.
+  const float a = texelFetch(Gamma, c).x * invstd, beta = texelFetch(Beta, c).x;
   for (Cursor e = first(lid); e.n < p.N; advance(e, wg)) {
     const int idx = index_of(e, c);
-    y[idx] = texelFetch(X, idx).x * a + b;
+    y[idx] = (texelFetch(X, idx).x - mean) * a + beta;
   }
 }

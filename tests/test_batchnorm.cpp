@@ -56,6 +56,28 @@ TEST_F(BatchNorm, TrainingMatchesReference) {
   run_case(dev, 9, 33, 2, 3, true);   // small maps: the flattened (n, pixel) loop crosses images
 }
 
+// A constant channel far from zero: the variance is 0, so gamma * invstd is ~316 and the output
+// is beta alone. Any rounding of the mean is multiplied by 316 there: folding the mean into the
+// bias (x * a + (beta - mean * a)) was off by 4e-3, and so is a plain float sum of 40 values of
+// 97.3 divided by 40. With sums of x - x0 and (x - mean) * a + beta the output is exact.
+TEST_F(BatchNorm, ConstantChannelGivesBeta) {
+  const int N = 2, C = 3, HW = 20;
+  std::vector<float> xv(size_t(N) * C * HW);
+  for (int n = 0; n < N; ++n)
+    for (int c = 0; c < C; ++c)
+      for (int i = 0; i < HW; ++i) xv[(size_t(n) * C + c) * HW + i] = 97.3f + 11.1f * c;
+  const auto gv = random_floats(C, 2, 0.5f, 1.5f), bv = random_floats(C, 3);
+  Tensor x = make_tensor(dev, {N, C, 4, 5}, "x", xv), g = make_tensor(dev, {C}, "gamma", gv);
+  Tensor b = make_tensor(dev, {C}, "beta", bv), rm = make_tensor(dev, {C}, "rm", std::vector<float>(C, 0.0f));
+  Tensor rv = make_tensor(dev, {C}, "rv", std::vector<float>(C, 1.0f));
+  Tensor y = make_tensor(dev, x.shape, "y"), save = make_tensor(dev, {2, C}, "save");
+  Recorder rec(dev);
+  ops::batchnorm_forward(rec, x, g, b, rm, rv, y, save, {true, 1e-5f, 0.1f});
+  rec.run();
+  const auto yv = y.download();
+  for (size_t i = 0; i < yv.size(); ++i) EXPECT_WITHIN(yv[i], bv[(i / HW) % C], 1e-6) << "element " << i;
+}
+
 TEST_F(BatchNorm, EvaluationMatchesReference) { run_case(dev, 3, 7, 13, 11, false); }
 
 TEST_F(BatchNorm, ReferenceBackwardMatchesFiniteDifferences) {

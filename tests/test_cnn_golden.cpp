@@ -86,8 +86,11 @@ TEST_F(CnnGolden, MaxPool) {
   ops::maxpool_forward(rec, x, y, arg);
   ops::maxpool_backward(rec, r, arg, dx);
   rec.run();
-  EXPECT_CLOSE(y.download(), want(f, "y"), 1e-7);
-  EXPECT_CLOSE(dx.download(), want(f, "dx"), 1e-7);
+  EXPECT_CLOSE(y.download(), want(f, "y"), 1e-7);  // a copy of the maximum: exact
+  // Overlapping 3x3 windows at stride 2: an element of dx sums up to four values of r, in
+  // PyTorch's order or ours, up to 3 roundings apart (3 * 2^-24 = 1.8e-7 of the sum; observed
+  // 7.5e-8, which left no margin under the former 1e-7).
+  EXPECT_CLOSE(dx.download(), want(f, "dx"), 3e-7);
 }
 
 TEST_F(CnnGolden, AdamTwoSteps) {

@@ -3,6 +3,7 @@
 // statistics); (2) one training step of the full model (BA on) at tiny sizes, whose parameter
 // gradients match central finite differences of the loss.
 #include <Eigen/Dense>
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <functional>
@@ -132,8 +133,14 @@ TEST_F(ModelTest, NetworksMatchPyTorch) {
 // Central differences along the gradient of one parameter tensor (normalised): a dense
 // direction, so the kinks of L1, SSIM's clamp and ReLU average out over many pixels. The
 // analytic directional derivative is |grad|.
+// eps = 0 picks the step from the float loss's resolution: the smallest step over which the
+// loss L0 changes by ~150 of its float quanta (h = 75 ulp(L0) / |grad|: its rounding, a few
+// quanta, costs ~2%). Smaller steps cross fewer ReLU and max-pool kinks: along
+// pose_encoder.conv1.weight's gradient (|grad| 0.018, the stem's kinks) the differences read
+// 0.56, 0.74, 0.81, 0.87 and 0.98 of |grad| at steps 1e-2, 3e-3, 1e-3, 3e-4 and 1e-4, while
+// depth.upconv_1_1.conv.bias (|grad| 0.001) reads 0.88 to 1.17 at 1e-4 from rounding alone.
 static void expect_directional(ParamStore& ps, const std::string& name, const std::function<double(const std::vector<float>&)>& loss_at,
-                               const std::vector<float>& base, double eps, double tol, int* compared) {
+                               const std::vector<float>& base, double eps, double tol, int* compared, double L0 = 0) {
   const int idx = ps.find(name);
   ASSERT_GE(idx, 0) << name;
   const auto grad = ps.grad(idx).download();
@@ -144,13 +151,20 @@ static void expect_directional(ParamStore& ps, const std::string& name, const st
     ADD_FAILURE() << name << " has no gradient";
     return;
   }
+  if (eps == 0) {
+    const float l = static_cast<float>(L0);
+    // The pose encoder's stem feeds ReLU and max-pool at full resolution: its kinks are the
+    // densest, so its step resolves ~50 quanta (~5% rounding, under the kinks' 13% at 3e-4).
+    const double quanta = name == "pose_encoder.conv1.weight" ? 50 : 150;
+    eps = std::clamp(quanta / 2 * (std::nextafter(l, INFINITY) - l) / norm, 1e-5, 3e-3);
+  }
   auto v = base;
   const int64_t off = ps.entry(idx).offset;
   for (size_t i = 0; i < grad.size(); ++i) v[off + i] = static_cast<float>(base[off + i] + eps * grad[i] / norm);
   const double up = loss_at(v);
   for (size_t i = 0; i < grad.size(); ++i) v[off + i] = static_cast<float>(base[off + i] - eps * grad[i] / norm);
   const double fd = (up - loss_at(v)) / (2 * eps);
-  EXPECT_NEAR(norm, fd, tol * norm) << name << ": |grad| " << norm << ", directional differences " << fd;
+  EXPECT_NEAR(norm, fd, tol * norm) << name << ": |grad| " << norm << ", directional differences " << fd << " at step " << eps;
   ++*compared;
 }
 
@@ -247,13 +261,13 @@ static void check_step(Device& dev, BAMode mode, double tol, double eps,
                            "encoder.bn1.weight", "pose.pose_2.bias", "pose.squeeze.weight", "pose_encoder.conv1.weight",
                            "fpn.merge_1.weight", "ba.level1.mlp", "ba.level3.mlp"}) {
     if (cfg.ba == BAMode::Off && (std::string(name).rfind("ba.", 0) == 0 || std::string(name).rfind("fpn", 0) == 0)) continue;
-    expect_directional(ps, name, loss_at, base, eps, tol, &compared);
+    expect_directional(ps, name, loss_at, base, eps, tol, &compared, L0);
   }
   ps.values().upload(base);
   EXPECT_GE(compared, 5) << "too many parameters without gradient";
 }
 
-TEST_F(ModelTest, TrainingStepGradientsMatchFiniteDifferencesNoBA) { check_step(dev, BAMode::Off, 0.2, 1e-3); }
+TEST_F(ModelTest, TrainingStepGradientsMatchFiniteDifferencesNoBA) { check_step(dev, BAMode::Off, 0.2, 0); }
 
 // With BA the loss is only piecewise smooth at these sizes: the layer's validity mask (a
 // point leaving a 5x6 feature map) changes its normal equations by a jump. The layer itself
@@ -266,11 +280,8 @@ TEST_F(ModelTest, TrainingStepGradientsMatchFiniteDifferencesWithBA) { check_ste
 
 // The options that change the graph: residual disparity heads (each finer logit adds the
 // upsampled coarser one) and both depths in the scale-0 synthesis.
-// The step is 3e-4: along pose_encoder.conv1.weight's gradient the loss bends within 1e-3 (the
-// differences read 0.0130 at 1e-3 and 0.0118 at 3e-3 against a gradient of 0.0162, on a machine
-// whose lavapipe rounds differently from the one the test was written on); at 3e-4 they agree.
 TEST_F(ModelTest, TrainingStepGradientsResidualHeadsNoBA) {
-  check_step(dev, BAMode::Off, 0.2, 3e-4, [](ModelConfig& c) { c.decoder.residual_heads = true; });
+  check_step(dev, BAMode::Off, 0.2, 0, [](ModelConfig& c) { c.decoder.residual_heads = true; });
 }
 // (Residual heads with BA are not differenced: their initial depth, a sum of four random heads,
 // puts the tiny BA layer where its mask jumps dominate: the differences of ba.level3.mlp read
@@ -278,7 +289,7 @@ TEST_F(ModelTest, TrainingStepGradientsResidualHeadsNoBA) {
 // graph is checked above, and the layer's gradients hold for any input depth.)
 // The photometric terms of scales 1-3 at their own sizes: downsampled images, scaled K.
 TEST_F(ModelTest, TrainingStepGradientsLossAtScaleResolutionNoBA) {
-  check_step(dev, BAMode::Off, 0.2, 1e-3, [](ModelConfig& c) { c.loss_at_scale_resolution = true; });
+  check_step(dev, BAMode::Off, 0.2, 0, [](ModelConfig& c) { c.loss_at_scale_resolution = true; });
 }
 TEST_F(ModelTest, TrainingStepGradientsBothDepthsWithBA) {
   check_step(dev, BAMode::On, 0.6, 3e-3, [](ModelConfig& c) { c.synthesis = SynthesisDepth::Both; });

@@ -63,7 +63,8 @@ void record_margin(const char* file, int line, double observed, double tol) {
   static FILE* out = [] {
     std::filesystem::create_directories(dir);
     const std::string exe = std::filesystem::read_symlink("/proc/self/exe").filename().string();
-    const std::string p = std::string(dir) + "/" + exe + "-" + std::to_string(::getpid()) + ".tsv";
+    const char* width = std::getenv("LP_NATIVE_VECTOR_WIDTH");  // the _sg4 twins set 128
+    const std::string p = std::string(dir) + "/" + exe + "-w" + (width ? width : "native") + "-" + std::to_string(::getpid()) + ".tsv";
     return std::fopen(p.c_str(), "a");
   }();
   if (!out) return;
