@@ -8,14 +8,21 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 
+#include <signal.h>
+#include <sys/resource.h>
 #include <unistd.h>
+
+#include <cstring>
+#include <set>
 
 #include "host/common/error.h"
 #include "host/data/image_io.h"
 #include "host/eval/colormap.h"
 #include "host/eval/depth_io.h"
 #include "host/eval/infer_io.h"
+#include "host/eval/report.h"
 #include "tests/support/testing.h"
 
 using namespace vkdba::eval;
@@ -23,6 +30,33 @@ namespace fs = std::filesystem;
 using vkdba::testing::TempDir;
 
 namespace {
+
+// Every regular file this process writes stops growing at `bytes` (writes past it fail with
+// EFBIG): a full disk, without root, until destroyed.
+struct FileSizeLimit {
+  rlimit old{};
+  explicit FileSizeLimit(rlim_t bytes) {
+    ::signal(SIGXFSZ, SIG_IGN);  // else the kernel kills the process at the limit
+    ::getrlimit(RLIMIT_FSIZE, &old);
+    rlimit r = old;
+    r.rlim_cur = bytes;
+    EXPECT_EQ(::setrlimit(RLIMIT_FSIZE, &r), 0);
+  }
+  ~FileSizeLimit() { ::setrlimit(RLIMIT_FSIZE, &old); }
+};
+
+// Files (not folders) below dir, relative to it.
+std::set<std::string> files_below(const fs::path& dir) {
+  std::set<std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.is_regular_file()) out.insert(e.path().lexically_relative(dir).generic_string());
+  return out;
+}
+
+// Depth = 1 + 10 * the frame's mean red.
+BatchDepthPredictor red_depth() {
+  return batch_of([](const cv::Mat& f) { return cv::Mat(f.rows, f.cols, CV_32F, cv::Scalar(1.0 + 10.0 * cv::mean(f)[0])); });
+}
 
 }  // namespace
 
@@ -126,8 +160,10 @@ TEST(EvalInferIo, FoldersVideosBatchesAndOutputs) {
   }
   auto items = enumerate_inputs({dir / "a", dir / "b", video});
   ASSERT_EQ(items.size(), 6u);
-  EXPECT_EQ(items[0].name, "a_0000000000");
-  EXPECT_EQ(items[3].name, "b_0000000000");
+  // Stems that collide keep their path below the inputs' common folder (a subfolder of the output).
+  EXPECT_EQ(items[0].name, "a/0000000000");
+  EXPECT_EQ(items[3].name, "b/0000000000");
+  EXPECT_EQ(items[2].name, "0000000002");
   EXPECT_EQ(items[5].kind, InputItem::Kind::kVideo);
   EXPECT_EQ(items[5].name, "clip");
   EXPECT_THROW(enumerate_inputs({dir / "missing.png"}), vkdba::Error);
@@ -160,6 +196,8 @@ TEST(EvalInferIo, FoldersVideosBatchesAndOutputs) {
   cv::Mat p = read_depth_png16(dir / "out/0000000002_depth.png");
   EXPECT_NEAR(p.at<float>(3, 3), d.at<float>(3, 3), 1.0 / 256);
   EXPECT_TRUE(fs::exists(dir / "out/clip_000003_disp.png"));
+  EXPECT_TRUE(fs::exists(dir / "out/a/0000000000_depth.npy"));
+  EXPECT_TRUE(fs::exists(dir / "out/b/0000000001_disp.png"));
   cv::Mat v = read_npy(dir / "out/clip_000000_depth.npy");
   EXPECT_EQ(v.size(), cv::Size(16, 8));
 
@@ -179,4 +217,106 @@ TEST(EvalInferIo, FoldersVideosBatchesAndOutputs) {
                  return std::vector<cv::Mat>{};
                }, o2),
                vkdba::Error);
+}
+
+// Two inputs never write to one name: a.png and a.jpg side by side keep their extensions, a file
+// given twice (or also inside a given folder) is processed once, an image named like a video's
+// frame keeps its extension, and the counts are those of the files on disk.
+TEST(EvalInferIo, NoTwoOutputsShareAName) {
+  TempDir dir("infer_names");
+  const fs::path in = dir.path / "inputs";
+  fs::create_directories(in);
+  vkdba::data::save_image((in / "a.png").string(), cv::Mat(8, 8, CV_8UC3, cv::Scalar(200, 0, 0)));
+  vkdba::data::save_image((in / "a.jpg").string(), cv::Mat(8, 8, CV_8UC3, cv::Scalar(20, 0, 0)));
+  InferOptions o;
+  o.out_dir = dir / "out";
+  o.progress = false;
+  InferStats st = run_inference({in.string(), (in / "a.png").string(), (in / "." / "a.png").string()}, red_depth(), o);
+  EXPECT_EQ(st.frames, 2);
+  EXPECT_EQ(st.duplicates.size(), 2u);
+  const std::set<std::string> written(st.written.begin(), st.written.end());
+  EXPECT_EQ(written.size(), st.written.size()) << "one file was written twice";
+  EXPECT_EQ(files_below(dir.path / "out"),
+            (std::set<std::string>{"a.png_depth.png", "a.png_depth.npy", "a.png_disp.png", "a.jpg_depth.png",
+                                   "a.jpg_depth.npy", "a.jpg_disp.png"}));
+  // Each output is its own input's (red 200 vs 20, JPEG-rounded).
+  EXPECT_NEAR(read_npy(dir / "out/a.png_depth.npy").at<float>(0, 0), 1.0 + 10.0 * 200 / 255, 1e-4);
+  EXPECT_NEAR(read_npy(dir / "out/a.jpg_depth.npy").at<float>(0, 0), 1.0 + 10.0 * 20 / 255, 0.2);
+
+  // A video "clip" (frames clip_000000...) next to an image "clip_000001.png".
+  const fs::path mixed = dir.path / "mixed";
+  fs::create_directories(mixed);
+  {
+    cv::VideoWriter w((mixed / "clip.avi").string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10, cv::Size(16, 16));
+    ASSERT_TRUE(w.isOpened());
+    for (int i = 0; i < 3; ++i) w.write(cv::Mat(16, 16, CV_8UC3, cv::Scalar(10, 60 * i, 200)));
+  }
+  vkdba::data::save_image((mixed / "clip_000001.png").string(), cv::Mat(8, 8, CV_8UC3, cv::Scalar(5, 5, 5)));
+  o.out_dir = dir / "out_mixed";
+  o.write_png16 = o.write_color = false;
+  st = run_inference({mixed.string()}, red_depth(), o);
+  EXPECT_EQ(st.frames, 4);
+  EXPECT_EQ(files_below(dir.path / "out_mixed"),
+            (std::set<std::string>{"clip.avi_000000_depth.npy", "clip.avi_000001_depth.npy",
+                                   "clip.avi_000002_depth.npy", "clip_000001.png_depth.npy"}));
+}
+
+// A prediction holding a NaN (broken weights) stops inference naming the frame; nothing is
+// written for it.
+TEST(EvalInferIo, NonFinitePredictionIsRefused) {
+  TempDir dir("infer_nan");
+  vkdba::data::save_image(dir / "x.png", cv::Mat(6, 6, CV_8UC3, cv::Scalar(1, 2, 3)));
+  InferOptions o;
+  o.out_dir = dir / "out";
+  o.progress = false;
+  try {
+    run_inference({dir / "x.png"}, batch_of([](const cv::Mat& f) {
+                    cv::Mat d(f.rows, f.cols, CV_32F, cv::Scalar(5.0));
+                    d.at<float>(2, 3) = NAN;
+                    return d;
+                  }), o);
+    FAIL() << "a NaN depth map was written";
+  } catch (const vkdba::Error& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("x"), std::string::npos) << m;
+    EXPECT_NE(m.find("1 non-finite values of 36"), std::string::npos) << m;
+  }
+  EXPECT_TRUE(files_below(dir.path / "out").empty());
+}
+
+// A full disk (the file-size limit) is an Error naming the file for pictures, eval.json and
+// the report; the previous file stays and no temporary file is left.
+TEST(EvalWrites, FullDiskIsAnErrorNamingTheFile) {
+  TempDir dir("writes_full");
+  cv::Mat noise(64, 64, CV_8UC3);
+  cv::randu(noise, 0, 255);
+  write_image(dir / "p.png", noise);
+  const auto size = fs::file_size(dir / "p.png");
+  nlohmann::json ej = {{"depth", {{"abs_rel", 0.5}}}};
+  write_eval_json(dir / "eval.json", ej);
+  std::vector<std::string> errors;
+  {
+    FileSizeLimit full(100);
+    auto expect_error = [&](const std::function<void()>& f) {
+      try {
+        f();
+        errors.push_back("");
+      } catch (const vkdba::Error& e) {
+        errors.push_back(e.what());
+      }
+    };
+    expect_error([&] { write_image(dir / "p.png", noise * 0.5); });
+    expect_error([&] { write_eval_json(dir / "eval.json", {{"filler", std::string(500, 'x')}}); });
+    ReportInputs ri;
+    for (int i = 0; i < 50; ++i) ri.log.push_back({{"step", i}, {"loss", 1.0 / (i + 1)}});
+    expect_error([&] { write_report(ri, dir / "report"); });
+  }
+  ASSERT_EQ(errors.size(), 3u);
+  EXPECT_NE(errors[0].find(dir / "p.png"), std::string::npos) << errors[0];
+  EXPECT_NE(errors[1].find(dir / "eval.json"), std::string::npos) << errors[1];
+  EXPECT_NE(errors[2].find(dir / "report"), std::string::npos) << errors[2];
+  for (const auto& m : errors) EXPECT_NE(m.find(std::strerror(EFBIG)), std::string::npos) << m;
+  EXPECT_EQ(fs::file_size(dir / "p.png"), size);
+  EXPECT_EQ(nlohmann::json::parse(std::ifstream(dir / "eval.json")), ej);
+  for (const auto& f : files_below(dir.path)) EXPECT_NE(fs::path(f).extension(), ".tmp") << f;
 }

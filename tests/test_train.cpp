@@ -1,11 +1,19 @@
 // The trainer's infrastructure on a tiny generated dataset: a run stopped and resumed from its
 // checkpoint ends where an uninterrupted run ends; a checkpoint of another configuration is
 // refused naming the key; a non-finite value stops the run naming the step and the op, and the
-// last good checkpoint stays.
+// last good checkpoint stays; no checkpoint ever holds a NaN; a corrupt or edited checkpoint is
+// refused naming the tensor or key; a failed write (a full disk) stops the run naming the file.
+#include <signal.h>
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <cmath>
+#include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <optional>
+
+#include <nlohmann/json.hpp>
 
 #include "host/data/gen/dataset.h"
 #include "host/eval/report.h"
@@ -15,6 +23,68 @@
 using namespace vkdba;
 using namespace vkdba::testing;
 namespace fs = std::filesystem;
+
+namespace {
+
+// Every regular file this process writes stops growing at `bytes` (writes past it fail with
+// EFBIG): a full disk, without root, until destroyed.
+struct FileSizeLimit {
+  rlimit old{};
+  explicit FileSizeLimit(rlim_t bytes) {
+    ::signal(SIGXFSZ, SIG_IGN);  // else the kernel kills the process at the limit
+    ::getrlimit(RLIMIT_FSIZE, &old);
+    rlimit r = old;
+    r.rlim_cur = bytes;
+    EXPECT_EQ(::setrlimit(RLIMIT_FSIZE, &r), 0);
+  }
+  ~FileSizeLimit() { ::setrlimit(RLIMIT_FSIZE, &old); }
+};
+
+std::string slurp(const fs::path& path) {
+  std::ifstream f(path, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(f)), {});
+}
+
+void spit(const fs::path& path, const std::string& bytes) { std::ofstream(path, std::ios::binary | std::ios::trunc) << bytes; }
+
+bool any_tmp(const fs::path& dir) {
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.path().extension() == ".tmp") return true;
+  return false;
+}
+
+int logged_steps(const fs::path& log) {
+  int n = 0;
+  for (auto& j : eval::read_json_lines(log.string())) n += j.contains("loss");
+  return n;
+}
+
+// A safetensors file as the writer made it before checksums (and as other tools do).
+void write_unchecked(const fs::path& path, const TensorFile& f) {
+  nlohmann::json j;
+  j["__metadata__"] = f.metadata;
+  std::string data;
+  for (auto& [name, t] : f.tensors) {
+    const uint64_t off = data.size(), bytes = t.data.size() * 4;
+    j[name] = {{"dtype", "F32"}, {"shape", t.shape}, {"data_offsets", {off, off + bytes}}};
+    data.append(reinterpret_cast<const char*>(t.data.data()), bytes);
+  }
+  const std::string h = j.dump();
+  const uint64_t n = h.size();
+  spit(path, std::string(reinterpret_cast<const char*>(&n), 8) + h + data);
+}
+
+// What a call throws ("" if nothing).
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
 
 class TrainTest : public VkTest {
  protected:
@@ -234,4 +304,163 @@ TEST_F(TrainTest, WeightAverageFollowsItsRecurrenceAndSurvivesResume) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("without --ema"), std::string::npos) << e.what();
   }
+}
+
+// However the weights go bad after the step's own check (here an Adam moment; on the command
+// line a rate of inf), no checkpoint holding a NaN is written: the run stops naming the tensor
+// and the checkpoint kept. Inference and evaluation refuse non-finite weights as well.
+TEST_F(TrainTest, NoCheckpointHoldsANonFiniteValue) {
+  fs::remove_all(root() / "poison");
+  auto c = config("poison", 6);
+  c.checkpoint_every = 1;
+  std::string first;
+  c.before_step = [&](int64_t step, graph::ParamStore& ps) {
+    for (const auto& e : ps.entries())
+      if (e.trainable && e.offset == 0) first = e.name;  // the parameter Adam's element 0 belongs to
+    if (step != 3) return;
+    Tensor m = ps.adam_m();  // finite loss and gradient; the update itself turns NaN
+    auto v = m.download();
+    v[0] = NAN;
+    m.upload(v);
+  };
+  train::Trainer t(dev, c);
+  std::string m = error_of([&] { t.run(); });
+  EXPECT_NE(m.find("step 3"), std::string::npos) << m;
+  EXPECT_NE(m.find(first + "'"), std::string::npos) << m;
+  EXPECT_NE(m.find("non-finite"), std::string::npos) << m;
+  EXPECT_NE(m.find("last good checkpoint is " + t.checkpoint_path() + " (step 2)"), std::string::npos) << m;
+  TensorFile f = read_safetensors(t.checkpoint_path());
+  EXPECT_TRUE(f.verified);
+  EXPECT_EQ(f.metadata.at("state.step"), "2");
+  EXPECT_FALSE(any_tmp(root() / "poison"));
+
+  // An infinite rate: the first update is not finite, so not even the first checkpoint is written.
+  fs::remove_all(root() / "inf");
+  auto ci = config("inf", 3);
+  ci.checkpoint_every = 1;
+  ci.lr = INFINITY;
+  train::Trainer ti(dev, ci);
+  m = error_of([&] { ti.run(); });
+  EXPECT_NE(m.find("step 1"), std::string::npos) << m;
+  EXPECT_NE(m.find("non-finite"), std::string::npos) << m;
+  EXPECT_NE(m.find("no checkpoint of this run"), std::string::npos) << m;
+  EXPECT_FALSE(fs::exists(ti.checkpoint_path()));
+
+  // A poisoned file (written around the guard) is refused by inference and evaluation.
+  f.tensors.at(first).data[1] = INFINITY;
+  const fs::path bad = root() / "poison" / "bad.safetensors";
+  write_safetensors(bad.string(), f);
+  graph::ParamStore p;
+  model::register_parameters(p, c.model);
+  p.allocate(dev);
+  m = error_of([&] { train::load_weights(bad.string(), p, c.model.to_metadata()); });
+  EXPECT_NE(m.find(bad.string()), std::string::npos) << m;
+  EXPECT_NE(m.find(first + "' holds 1 non-finite"), std::string::npos) << m;
+}
+
+// A flipped bit, a zeroed range or an edited step is refused naming the file and the tensor or
+// key; a resume never starts from a partly parsed state.
+TEST_F(TrainTest, CorruptCheckpointsAreRefused) {
+  fs::remove_all(root() / "crc");
+  auto c = config("crc", 2);
+  train::Trainer t(dev, c);
+  t.run();
+  const fs::path ckpt = t.checkpoint_path(), copy = root() / "crc" / "copy.safetensors";
+  const std::string good = slurp(ckpt);
+  uint64_t hlen = 0;
+  std::memcpy(&hlen, good.data(), 8);
+  graph::ParamStore p;
+  model::register_parameters(p, c.model);
+  p.allocate(dev);
+  const auto config = c.model.to_metadata();
+  auto load_error = [&](const std::string& bytes) {
+    spit(copy, bytes);
+    return error_of([&] { train::load_weights(copy.string(), p, config); });
+  };
+  ASSERT_EQ(load_error(good), "");
+
+  std::string bytes = good;
+  bytes[8 + hlen + (good.size() - 8 - hlen) / 2] ^= 0x04;  // one bit in the middle of the data
+  std::string m = load_error(bytes);
+  EXPECT_NE(m.find(copy.string()), std::string::npos) << m;
+  EXPECT_NE(m.find("fails its CRC-32 check"), std::string::npos) << m;
+  EXPECT_NE(m.find("tensor '"), std::string::npos) << m;
+
+  bytes = good;
+  std::fill(bytes.end() - 4096, bytes.end(), '\0');  // a zeroed block at the end
+  m = load_error(bytes);
+  EXPECT_NE(m.find("fails its CRC-32 check"), std::string::npos) << m;
+
+  // The state parsed strictly: "12abc" and "abc" name the file and the key (the checksums are
+  // recomputed, so only the parse can refuse them).
+  for (const std::string v : {"12abc", "abc", "-1", ""}) {
+    TensorFile f = read_safetensors(ckpt.string());
+    f.metadata["state.step"] = v;
+    write_safetensors(copy.string(), f);
+    m = error_of([&] { train::load_checkpoint(copy.string(), p, config); });
+    EXPECT_NE(m.find(copy.string()), std::string::npos) << v << ": " << m;
+    EXPECT_NE(m.find("'state.step' is '" + v + "'"), std::string::npos) << v << ": " << m;
+  }
+  TensorFile f = read_safetensors(ckpt.string());
+  f.metadata["state.lr"] = "2e-4x";
+  write_safetensors(copy.string(), f);
+  m = error_of([&] { train::load_checkpoint(copy.string(), p, config); });
+  EXPECT_NE(m.find("'state.lr' is '2e-4x'"), std::string::npos) << m;
+
+  // A checkpoint from before checksums (format 1, no "crc32") still loads.
+  f = read_safetensors(ckpt.string());
+  f.metadata["format"] = "vkdba-checkpoint-1";
+  write_unchecked(copy, f);
+  EXPECT_FALSE(read_safetensors(copy.string()).verified);
+  EXPECT_EQ(error_of([&] { train::load_weights(copy.string(), p, config); }), "");
+  EXPECT_EQ(train::load_checkpoint(copy.string(), p, config).step, 2);
+  // One of format 2 that lost its checksums does not.
+  f.metadata["format"] = "vkdba-checkpoint-2";
+  write_unchecked(copy, f);
+  m = error_of([&] { train::load_weights(copy.string(), p, config); });
+  EXPECT_NE(m.find("no checksums"), std::string::npos) << m;
+}
+
+// A full disk (the file-size limit) at a checkpoint or a log line stops the run naming the file
+// and the reason; the last good checkpoint stays, no temporary file is left, and the log ends
+// at its last complete line.
+TEST_F(TrainTest, FailedWritesStopTheRunAndKeepTheLastCheckpoint) {
+  fs::remove_all(root() / "full-ckpt");
+  auto c = config("full-ckpt", 6);  // checkpoints at 2, 4, 6 (372 kB each; the log ~2 kB)
+  std::optional<FileSizeLimit> full;
+  c.before_step = [&](int64_t step, graph::ParamStore&) {
+    if (step == 4) full.emplace(64 << 10);
+  };
+  train::Trainer t(dev, c);
+  std::string m = error_of([&] { t.run(); });
+  full.reset();
+  EXPECT_NE(m.find("step 4"), std::string::npos) << m;
+  EXPECT_NE(m.find(t.checkpoint_path() + ".tmp"), std::string::npos) << m;
+  EXPECT_NE(m.find(std::strerror(EFBIG)), std::string::npos) << m;
+  EXPECT_NE(m.find("(step 2)"), std::string::npos) << m;
+  EXPECT_FALSE(any_tmp(root() / "full-ckpt")) << "the failed checkpoint left its temporary file";
+  TensorFile f = read_safetensors(t.checkpoint_path());
+  EXPECT_TRUE(f.verified);
+  EXPECT_EQ(f.metadata.at("state.step"), "2");
+
+  fs::remove_all(root() / "full-log");
+  auto cl = config("full-log", 6);
+  const fs::path log = root() / "full-log" / "log.jsonl";
+  cl.before_step = [&](int64_t step, graph::ParamStore&) {
+    if (step == 3) full.emplace(fs::file_size(log) + 10);  // step 3's line fits only in part
+  };
+  train::Trainer tl(dev, cl);
+  m = error_of([&] { tl.run(); });
+  full.reset();
+  EXPECT_NE(m.find("step 3"), std::string::npos) << m;
+  EXPECT_NE(m.find(log.string()), std::string::npos) << m;
+  EXPECT_NE(m.find(std::strerror(EFBIG)), std::string::npos) << m;
+  EXPECT_EQ(logged_steps(log), 2) << "the log does not end at its last complete line";
+  EXPECT_EQ(read_safetensors(tl.checkpoint_path()).metadata.at("state.step"), "2");
+  // The run resumes from there and ends as if nothing happened.
+  cl.before_step = nullptr;
+  cl.resume = true;
+  train::Trainer again(dev, cl);
+  EXPECT_EQ(again.run().steps, 6);
+  EXPECT_EQ(logged_steps(log), 6);
 }

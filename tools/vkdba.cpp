@@ -499,7 +499,7 @@ static int run(const Args& a) {
     ej["train"] = {{"steps", sum.steps}, {"mean_step_ms", sum.mean_step_ms},
                    {"peak_activation_bytes", sum.peak_activation_bytes}, {"param_bytes", sum.param_bytes}};
   }
-  std::ofstream(fs::path(a.run) / "eval.json") << ej.dump(2) << "\n";
+  eval::write_eval_json((fs::path(a.run) / "eval.json").string(), ej);
   std::printf("depth abs_rel %.4f (flat depth map: %.4f), a1 %.3f%s%s\n", e.depth.mean.abs_rel, e.flat.mean.abs_rel,
               e.depth.mean.a1, a.depth_head ? (" (disparity head " + std::to_string(a.depth_head) + ")").c_str() : "",
               a.post_process ? " (flip post-processing)" : "");

@@ -5,22 +5,27 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <vector>
 
 #include "host/common/error.h"
+#include "host/common/file_io.h"
 #include "host/eval/colormap.h"
 
 namespace vkdba::eval {
 
-static void write_png(const std::string& path, const cv::Mat& img) {
+void write_image(const std::string& path, const cv::Mat& img) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::vector<uchar> bytes;
   bool ok = false;
   try {
-    ok = cv::imwrite(path, img);
+    ok = !ext.empty() && cv::imencode(ext, img, bytes);
   } catch (const cv::Exception& e) {
-    fail("cannot write image ", path, ": ", e.what());
+    fail("cannot encode image ", path, ": ", e.what());
   }
-  VKDBA_CHECK(ok, "cannot write image ", path);
+  VKDBA_CHECK(ok, "cannot encode image ", path, " (an image extension such as .png is needed)");
+  io::write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
 }
 
 void write_depth_png16(const std::string& path, const cv::Mat& depth) {
@@ -45,17 +50,16 @@ void write_npy(const std::string& path, const cv::Mat& image) {
   size_t total = 10 + header.size() + 1;
   header.append((64 - total % 64) % 64, ' ');
   header.push_back('\n');
-  std::ofstream o(path, std::ios::binary);
-  VKDBA_CHECK(o, "cannot write ", path);
+  io::AtomicFile o(path);
   const char magic[8] = {'\x93', 'N', 'U', 'M', 'P', 'Y', 1, 0};
   o.write(magic, 8);
   uint16_t len = static_cast<uint16_t>(header.size());
   const char lenb[2] = {static_cast<char>(len & 0xff), static_cast<char>(len >> 8)};
   o.write(lenb, 2);
-  o.write(header.data(), static_cast<std::streamsize>(header.size()));
+  o.write(header);
   // float32 in host order; every platform we build for is little-endian, as '<f4' says.
-  o.write(reinterpret_cast<const char*>(f.data), static_cast<std::streamsize>(f.total() * 4));
-  VKDBA_CHECK(o.good(), "error writing ", path);
+  o.write(f.data, f.total() * 4);
+  o.commit();
 }
 
 static std::string header_value(const std::string& h, const std::string& key, const std::string& path) {
@@ -107,7 +111,7 @@ cv::Mat read_npy(const std::string& path) {
 }
 
 void write_disparity_png(const std::string& path, const cv::Mat& depth) {
-  write_png(path, colorize_depth(depth));
+  write_image(path, colorize_depth(depth));
 }
 
 }  // namespace vkdba::eval

@@ -28,4 +28,8 @@ cv::Mat read_npy(const std::string& path);
 // The depth as a colourised disparity picture (colorize_depth), written as an 8-bit PNG.
 void write_disparity_png(const std::string& path, const cv::Mat& depth);
 
+// Any picture, encoded by the path's extension (cv::imencode) and written atomically with every
+// write checked (io::AtomicFile): a full disk is an Error naming the file, not a cut picture.
+void write_image(const std::string& path, const cv::Mat& img);
+
 }  // namespace vkdba::eval

@@ -3,10 +3,14 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <cctype>
+#include <cmath>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <iostream>
 #include <map>
+#include <set>
 
 #include "host/common/error.h"
 #include "host/common/progress.h"
@@ -32,12 +36,106 @@ bool has_video_extension(const std::string& path) {
   return e == ".mp4" || e == ".avi" || e == ".mkv" || e == ".mov" || e == ".webm";
 }
 
-std::vector<InputItem> enumerate_inputs(const std::vector<std::string>& paths) {
+namespace {
+
+fs::path absolute_normal(const fs::path& p) { return fs::absolute(p).lexically_normal(); }
+
+fs::path common_folder(const fs::path& a, const fs::path& b) {
+  fs::path out;
+  for (auto i = a.begin(), j = b.begin(); i != a.end() && j != b.end() && *i == *j; ++i, ++j) out /= *i;
+  return out;
+}
+
+// A video's frames are named <name>_<frame:06d>: does image name n fall among them?
+bool among_video_frames(const std::string& n, const std::set<std::string>& videos) {
+  if (n.size() < 8 || n[n.size() - 7] != '_') return false;
+  for (size_t k = n.size() - 6; k < n.size(); ++k)
+    if (!std::isdigit(static_cast<unsigned char>(n[k]))) return false;
+  return videos.count(n.substr(0, n.size() - 7)) != 0;
+}
+
+// Which items' names collide with another's (equal, or an image among a video's frame names).
+std::vector<bool> clashes(const std::vector<InputItem>& items) {
+  std::map<std::string, int> count;
+  std::set<std::string> videos;
+  for (const auto& it : items) {
+    ++count[it.name];
+    if (it.kind == InputItem::Kind::kVideo) videos.insert(it.name);
+  }
+  std::vector<bool> out(items.size(), false);
+  std::set<std::string> hit_videos;
+  for (size_t i = 0; i < items.size(); ++i) {
+    out[i] = count[items[i].name] > 1;
+    if (items[i].kind == InputItem::Kind::kImage && among_video_frames(items[i].name, videos)) {
+      out[i] = true;
+      hit_videos.insert(items[i].name.substr(0, items[i].name.size() - 7));
+    }
+  }
+  for (size_t i = 0; i < items.size(); ++i)
+    if (items[i].kind == InputItem::Kind::kVideo && hit_videos.count(items[i].name)) out[i] = true;
+  return out;
+}
+
+// Names each item by its stem, then lengthens the names that collide (InputItem::name) until
+// none does: each round lengthens at least one name, and the longest (the path with its
+// extension) are distinct for distinct files, so this ends.
+void assign_names(std::vector<InputItem>& items) {
+  if (items.empty()) return;
+  std::vector<fs::path> abs;
+  for (const auto& it : items) abs.push_back(absolute_normal(it.path));
+  fs::path base = abs[0].parent_path();
+  for (const auto& p : abs) base = common_folder(base, p.parent_path());
+  std::vector<int> level(items.size(), 0);
+  for (;;) {
+    for (size_t i = 0; i < items.size(); ++i) {
+      const fs::path rel = abs[i].lexically_relative(base);
+      items[i].name = level[i] == 0 ? abs[i].stem().string()
+                    : level[i] == 1 ? (rel.parent_path() / rel.stem()).generic_string()
+                                    : rel.generic_string();
+    }
+    const std::vector<bool> clash = clashes(items);
+    bool longer = false;
+    for (size_t i = 0; i < items.size(); ++i) {
+      if (!clash[i] || level[i] == 2) continue;
+      ++level[i];
+      longer = true;
+    }
+    if (longer) continue;
+    for (size_t i = 0; i < items.size(); ++i)
+      if (clash[i])
+        fail("input ", items[i].path, " would write outputs named '", items[i].name,
+             "' as another input does; rename one of them");
+    return;
+  }
+}
+
+// NaNs and infinities of a single-channel map (others are refused by write_prediction).
+int64_t count_non_finite(const cv::Mat& m) {
+  if (m.empty() || m.channels() != 1) return 0;
+  cv::Mat d;
+  m.convertTo(d, CV_64F);
+  int64_t n = 0;
+  for (auto it = d.begin<double>(); it != d.end<double>(); ++it) n += !std::isfinite(*it);
+  return n;
+}
+
+}  // namespace
+
+std::vector<InputItem> enumerate_inputs(const std::vector<std::string>& paths, std::vector<std::string>* duplicates) {
   std::vector<InputItem> items;
+  std::map<std::string, std::string> seen;  // resolved path -> the path it was first met as
   auto add_file = [&](const fs::path& p) {
+    std::error_code ec;
+    fs::path key = fs::weakly_canonical(p, ec);
+    if (ec) key = absolute_normal(p);
+    auto [first, fresh] = seen.emplace(key.string(), p.string());
+    if (!fresh) {
+      if (duplicates)
+        duplicates->push_back(p.string() + (p.string() == first->second ? " (given twice)" : " (the same file as " + first->second + ")"));
+      return;
+    }
     InputItem it;
     it.path = p.string();
-    it.name = p.stem().string();
     it.kind = has_video_extension(it.path) ? InputItem::Kind::kVideo : InputItem::Kind::kImage;
     items.push_back(it);
   };
@@ -61,21 +159,7 @@ std::vector<InputItem> enumerate_inputs(const std::vector<std::string>& paths) {
       add_file(p);
     }
   }
-  // Same stems from different folders (image_02/data/0000000001.png of two drives): prefix
-  // the parent folder names until the names are unique.
-  for (int depth = 1; depth < 8; ++depth) {
-    std::map<std::string, int> count;
-    for (const auto& it : items) ++count[it.name];
-    bool clash = false;
-    for (auto& it : items) {
-      if (count[it.name] < 2) continue;
-      clash = true;
-      fs::path parent = fs::path(it.path).parent_path();
-      for (int k = 1; k < depth && parent.has_parent_path(); ++k) parent = parent.parent_path();
-      it.name = parent.filename().string() + "_" + it.name;
-    }
-    if (!clash) break;
-  }
+  assign_names(items);
   return items;
 }
 
@@ -139,6 +223,7 @@ std::vector<std::string> write_prediction(const std::string& out_dir, const std:
               " is not a single-channel depth map");
   std::vector<std::string> files;
   fs::path base = fs::path(out_dir) / name;
+  if (base.parent_path() != fs::path(out_dir)) fs::create_directories(base.parent_path());
   if (o.write_png16) {
     files.push_back(base.string() + "_depth.png");
     write_depth_png16(files.back(), depth);
@@ -160,12 +245,14 @@ InferStats run_inference(const std::vector<std::string>& inputs, const BatchDept
   VKDBA_CHECK(o.batch_size >= 1, "run_inference: batch size ", o.batch_size, " < 1");
   VKDBA_CHECK(!o.out_dir.empty(), "run_inference: no output folder");
   fs::create_directories(o.out_dir);
-  FrameReader reader(enumerate_inputs(inputs), o.video_stride);
+  InferStats st;
+  FrameReader reader(enumerate_inputs(inputs, &st.duplicates), o.video_stride);
+  for (const auto& d : st.duplicates) std::cerr << "infer: skipping " << d << "\n";
   int64_t total = reader.expected_frames();
   if (o.max_frames >= 0) total = std::min(total, o.max_frames);
   std::unique_ptr<Progress> bar;
   if (o.progress) bar = std::make_unique<Progress>("infer", total);
-  InferStats st;
+  std::set<std::string> names;  // a last guard: never two frames to one name
   auto t0 = std::chrono::steady_clock::now();
   std::vector<Frame> batch;
   auto flush = [&] {
@@ -175,6 +262,13 @@ InferStats run_inference(const std::vector<std::string>& inputs, const BatchDept
     std::vector<cv::Mat> depth = predict(rgb);
     VKDBA_CHECK(depth.size() == batch.size(), "depth predictor returned ", depth.size(),
                 " maps for a batch of ", batch.size(), " frames");
+    for (size_t i = 0; i < batch.size(); ++i) {
+      const int64_t bad = count_non_finite(depth[i]);
+      if (bad > 0)
+        fail("the depth predicted for ", batch[i].name, " holds ", bad, " non-finite values of ", depth[i].total(),
+             ": the weights or the predictor are broken; nothing was written for it");
+      if (!names.insert(batch[i].name).second) fail("two frames would be written as ", batch[i].name);
+    }
     for (size_t i = 0; i < batch.size(); ++i) {
       auto w = write_prediction(o.out_dir, batch[i].name, depth[i], o);
       st.written.insert(st.written.end(), w.begin(), w.end());

@@ -2,6 +2,7 @@
 // Inference plumbing, independent of the network: enumerate inputs (image files, folders of
 // images, videos), read frames as RGB float, call a depth predictor in batches, and write each
 // prediction as a 16-bit PNG, a float .npy and a colourised disparity PNG, with a progress bar.
+// No two outputs share a name, and a file given twice is processed once.
 #include <opencv2/core.hpp>
 #include <opencv2/videoio.hpp>
 
@@ -23,14 +24,22 @@ BatchDepthPredictor batch_of(DepthPredictor single);
 struct InputItem {
   enum class Kind { kImage, kVideo } kind = Kind::kImage;
   std::string path;
-  std::string name;  // output stem: the file stem (videos add _<frame:06d> per frame)
+  // Output name (relative to the output folder): the file stem where it is unique; where stems
+  // collide, the path relative to the inputs' deepest common folder without its extension
+  // ("a/0000000001": a subfolder of the output folder), and with it where that still collides
+  // ("a.png", "a.jpg"). Videos add _<frame:06d> per frame, so a video "clip" also collides with
+  // an image named "clip_000003".
+  std::string name;
 };
 
 bool has_video_extension(const std::string& path);  // .mp4 .avi .mkv .mov .webm (any case)
 // Expands each path: an image file, a folder (its images, sorted by name, not recursive; videos
-// in it are included too) or a video file. Output names that would collide get the parent
-// folder prepended. Fails naming a path that does not exist or is neither.
-std::vector<InputItem> enumerate_inputs(const std::vector<std::string>& paths);
+// in it are included too) or a video file, and names the outputs (InputItem::name). A file met
+// twice (given twice, or given and inside a given folder; compared after resolving links) is
+// kept once and, when duplicates is set, listed there as "<path> (the same file as <first>)" or "<path> (given twice)".
+// Fails naming a path that does not exist or is neither.
+std::vector<InputItem> enumerate_inputs(const std::vector<std::string>& paths,
+                                        std::vector<std::string>* duplicates = nullptr);
 
 struct Frame {
   std::string name;  // output stem
@@ -70,13 +79,17 @@ struct InferOptions {
 struct InferStats {
   int64_t frames = 0;
   double seconds = 0;
-  std::vector<std::string> written;  // every file written, in order
+  std::vector<std::string> written;     // every file written, in order (no two alike)
+  std::vector<std::string> duplicates;  // inputs skipped as the same file as an earlier one
 };
 
-// Writes one prediction with the enabled writers; returns the files written.
+// Writes one prediction with the enabled writers (creating the subfolder a name may have);
+// returns the files written.
 std::vector<std::string> write_prediction(const std::string& out_dir, const std::string& name,
                                           const cv::Mat& depth, const InferOptions& opts);
 
+// Fails, before writing anything of the batch, when a prediction holds a NaN or an infinity
+// (broken weights), naming the frame.
 InferStats run_inference(const std::vector<std::string>& inputs, const BatchDepthPredictor& predict,
                          const InferOptions& opts);
 

@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "host/common/error.h"
+#include "host/common/file_io.h"
 #include "host/eval/depth_io.h"
 #include "host/eval/plot.h"
 
@@ -50,6 +51,8 @@ cv::Mat load_picture(const std::string& path) {
   if (m.depth() == CV_16U) m.convertTo(m, CV_8U, 1.0 / 257);
   return m;
 }
+
+void write_eval_json(const std::string& path, const nlohmann::json& j) { io::write_file_atomic(path, j.dump(2) + "\n"); }
 
 nlohmann::json eval_json(const DepthEvalResult* depth, const std::vector<OdometryEvalResult>& pose) {
   nlohmann::json j = nlohmann::json::object();
@@ -141,22 +144,9 @@ struct Page {
   }
 };
 
-void write_picture(const std::string& path, const cv::Mat& img) {
-  bool ok = false;
-  try {
-    ok = cv::imwrite(path, img);
-  } catch (const cv::Exception& e) {
-    fail("cannot write ", path, ": ", e.what());
-  }
-  VKDBA_CHECK(ok, "cannot write ", path);
-}
+void write_picture(const std::string& path, const cv::Mat& img) { write_image(path, img); }
 
-void write_text(const std::string& path, const std::string& text) {
-  std::ofstream f(path);
-  VKDBA_CHECK(f, "cannot write ", path);
-  f << text;
-  VKDBA_CHECK(f.good(), "error writing ", path);
-}
+void write_text(const std::string& path, const std::string& text) { io::write_file_atomic(path, text); }
 
 // Numeric keys of the log in order of first appearance, without the x axis.
 std::vector<std::string> numeric_keys(const std::vector<nlohmann::json>& log) {

@@ -46,7 +46,8 @@ struct ReportOutputs {
   std::vector<std::string> pictures;
 };
 
-// Writes report.md, report.html and the PNGs into out_dir (created).
+// Writes report.md, report.html and the PNGs into out_dir (created), each atomically with every
+// write checked: a full disk is an Error naming the file.
 ReportOutputs write_report(const ReportInputs& in, const std::string& out_dir);
 
 // JSON lines; blank lines skipped; a bad line is an error naming file and line.
@@ -57,5 +58,8 @@ cv::Mat load_picture(const std::string& path);
 // {"depth": to_json(depth), "pose": {"09": to_json(odometry result), ...}} (parts omitted when
 // absent): the eval.json layout the report understands.
 nlohmann::json eval_json(const DepthEvalResult* depth, const std::vector<OdometryEvalResult>& pose);
+// Writes it (indented) atomically with every write checked: a full disk is an Error naming the
+// file, and the previous eval.json stays.
+void write_eval_json(const std::string& path, const nlohmann::json& j);
 
 }  // namespace vkdba::eval

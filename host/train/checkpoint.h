@@ -1,10 +1,16 @@
 #pragma once
 // Checkpoints: the weights (PyTorch names), the Adam moments, the step and the configuration
-// as safetensors metadata, written atomically (tmp + rename, then fsync of file and folder) so
-// a killed run finds either the previous checkpoint or the new one, never half of one.
+// as safetensors metadata, with a CRC-32 of every tensor and of the header, written
+// atomically (tmp, fsync, rename, fsync of the folder) so a killed run finds either the
+// previous checkpoint or the new one, never half of one.
+//
+// Nothing poisoned: a checkpoint is written only when every value in it is finite, and read
+// only when its checksums match, its state parses in full and its weights are finite; each
+// refusal names the file and the tensor or key at fault.
 #include <map>
 #include <string>
 
+#include "host/common/safetensors.h"
 #include "host/graph/params.h"
 
 namespace vkdba::train {
@@ -19,6 +25,7 @@ struct TrainState {
   double train_seconds = 0;    // wall time spent training before this run segment
 };
 
+// Fails (leaving the file at path as it was) when a tensor holds a NaN or an infinity.
 void save_checkpoint(const std::string& path, const graph::ParamStore& params, const TrainState& st,
                      const std::map<std::string, std::string>& config);
 // Loads weights and moments into params; refuses (vkdba::Error naming the key and both values)
@@ -30,7 +37,8 @@ TrainState load_checkpoint(const std::string& path, graph::ParamStore& params,
 void load_weights(const std::string& path, graph::ParamStore& params, const std::map<std::string, std::string>& config,
                   bool average = false);
 
-// Makes a renamed file durable: fsync of the file, then of its folder.
-void sync_file_and_dir(const std::string& path);
+// Fails naming the first tensor that holds a NaN or an infinity (with how many, and where the
+// first is); what: how the message starts ("checkpoint x.safetensors").
+void check_finite(const TensorFile& f, const std::string& what);
 
 }  // namespace vkdba::train

@@ -10,8 +10,10 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 
+#include "host/common/file_io.h"
 #include "host/common/progress.h"
 #include "host/eval/colormap.h"
+#include "host/eval/depth_io.h"
 #include "host/eval/plot.h"
 #include "host/eval/report.h"
 #include "kernels/basic.h"
@@ -99,8 +101,8 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
     graph::CheckResult r = ex.run_checked(rec);
     fail("step ", st_.step + 1, ": the ", std::isfinite(out["loss"]) ? "gradient" : "loss", " is not finite (loss ",
          out["loss"], ", gradient norm ", norm[1], "); ",
-         r.ok ? "no single op produced it when re-run op by op" : r.message(),
-         ". The parameters were not updated; the last good checkpoint is ", checkpoint_path());
+         r.ok ? "no single op produced it when re-run op by op" : r.message(), ". The parameters were not updated; ",
+         last_good());
   }
   ops::AdamParams ap;
   ap.lr = static_cast<float>(st_.lr);
@@ -192,41 +194,69 @@ void Trainer::write_picture(const model::StepInputs& in) {
   fs::create_directories(dir);
   char name[64];
   std::snprintf(name, sizeof name, "step_%06lld.png", static_cast<long long>(st_.step));
-  cv::imwrite((dir / name).string(), grid);
+  eval::write_image((dir / name).string(), grid);
 }
 
-// Keeps only the log lines of steps the checkpoint has (a killed run may have logged more).
+std::string Trainer::last_good() const {
+  if (good_step_ < 0) return "no checkpoint of this run was written before it";
+  return "the last good checkpoint is " + checkpoint_path() + " (step " + std::to_string(good_step_) + ")";
+}
+
+void Trainer::save(const std::map<std::string, std::string>& config) {
+  try {
+    save_checkpoint(checkpoint_path(), params_, st_, config);
+  } catch (const Error& e) {
+    fail("step ", st_.step, ": ", e.what(), "; the run stops: ", last_good());
+  }
+  good_step_ = st_.step;
+}
+
+// A failed write (a full disk) stops the run naming the file, the reason and what is kept.
+template <class F>
+void Trainer::checked_write(F&& write) {
+  try {
+    write();
+  } catch (const Error& e) {
+    fail("step ", st_.step, ": ", e.what(), "; the run stops: ", last_good());
+  }
+}
+
+// Keeps only the log lines of steps the checkpoint has (a killed run may have logged more, or
+// half a line), rewritten atomically so a kill now loses nothing.
 static void truncate_log(const std::string& path, int64_t last_step) {
   if (!fs::exists(path)) return;
   std::ifstream in(path);
-  std::vector<std::string> keep;
-  std::string line;
+  std::string keep, line;
   while (std::getline(in, line)) {
     if (line.empty()) continue;
     auto j = nlohmann::json::parse(line, nullptr, false);
-    if (!j.is_discarded() && j.contains("step") && j["step"].get<int64_t>() <= last_step) keep.push_back(line);
+    if (!j.is_discarded() && j.is_object() && j.contains("step") && j["step"].is_number_integer() &&
+        j["step"].get<int64_t>() <= last_step)
+      keep += line + "\n";
   }
   in.close();
-  std::ofstream out(path, std::ios::trunc);
-  for (auto& l : keep) out << l << "\n";
+  io::write_file_atomic(path, keep);
 }
 
 TrainSummary Trainer::run() {
   fs::create_directories(cfg_.run_dir);
   const auto config = run_config(cfg_);
   const std::string ckpt = checkpoint_path(), log_path = (fs::path(cfg_.run_dir) / "log.jsonl").string();
+  good_step_ = -1;
+  io::AppendFile log;
   if (cfg_.resume && fs::exists(ckpt)) {
     st_ = load_checkpoint(ckpt, params_, config);
+    good_step_ = st_.step;
     std::cerr << "resuming from " << ckpt << " at step " << st_.step << " (epoch " << st_.epoch << ", lr " << st_.lr << ")\n";
     truncate_log(log_path, st_.step);
+    log = io::AppendFile(log_path, false);
   } else {
     if (cfg_.resume) std::cerr << "no checkpoint at " << ckpt << ": starting from scratch\n";
     st_ = TrainState{};
     st_.lr = cfg_.lr;
-    std::ofstream(log_path, std::ios::trunc);
+    log = io::AppendFile(log_path, true);
   }
   if (cfg_.on_started) cfg_.on_started();
-  std::ofstream log(log_path, std::ios::app);
 
   data::LoaderConfig lc = cfg_.data;
   lc.height = cfg_.model.height;
@@ -271,15 +301,17 @@ TrainSummary Trainer::run() {
         model_->upload(in);
         Recorder rec(dev_);
         graph::CheckResult r = model_->executor().run_checked(rec);
-        if (!r.ok) fail("step ", st_.step + 1, ": ", r.message(), "; the last good checkpoint is ", ckpt);
+        if (!r.ok) fail("step ", st_.step + 1, ": ", r.message(), "; ", last_good());
       }
       terms = step(in);
       const double ms = 1000 * seconds_since(ts);
       if (profile) {
         dev_.set_profiling(false);
         const fs::path base = fs::path(cfg_.run_dir) / ("profile_step_" + std::to_string(st_.step));
-        std::ofstream(base.string() + ".txt") << dev_.profiler().table(60);
-        dev_.profiler().write_chrome_trace(base.string() + ".json");
+        checked_write([&] {
+          io::write_file_atomic(base.string() + ".txt", dev_.profiler().table(60));
+          io::write_file_atomic(base.string() + ".json", dev_.profiler().chrome_trace_json());
+        });
         std::cerr << "\nprofile of step " << st_.step << ": " << base.string() << ".txt, " << base.string() << ".json\n";
       }
       step_ms.push_back(ms);
@@ -291,8 +323,7 @@ TrainSummary Trainer::run() {
       for (auto& [k, v] : terms) j[k] = v;
       j["step_ms"] = ms;
       j["time_s"] = before + seconds_since(t0);
-      log << j.dump() << "\n";
-      log.flush();
+      checked_write([&] { log.write_line(j.dump()); });
       sum.last_loss = terms["loss"];
       if (!bar && cfg_.progress && step_ms.size() == 3 && cfg_.minutes > 0) {
         // Only a time limit: estimate the step count from the first steps.
@@ -304,7 +335,7 @@ TrainSummary Trainer::run() {
         std::snprintf(extra, sizeof extra, "loss %.4f lr %.2g", terms["loss"], st_.lr);
         bar->update(st_.step, extra);
       }
-      if (cfg_.picture_every > 0 && st_.step % cfg_.picture_every == 0) write_picture(in);
+      if (cfg_.picture_every > 0 && st_.step % cfg_.picture_every == 0) checked_write([&] { write_picture(in); });
       if (!cfg_.val_split.empty() && cfg_.val_every > 0 && st_.step % cfg_.val_every == 0) {
         const double val = validate();
         nlohmann::json v;
@@ -318,11 +349,11 @@ TrainSummary Trainer::run() {
           st_.bad_vals = 0;
           v["lr_halved_to"] = st_.lr;
         }
-        log << v.dump() << "\n";
+        checked_write([&] { log.write_line(v.dump()); });
       }
       if (cfg_.checkpoint_every > 0 && st_.step % cfg_.checkpoint_every == 0) {
         st_.train_seconds = before + seconds_since(t0);
-        save_checkpoint(ckpt, params_, st_, config);
+        save(config);
       }
     }
     if (!done()) {
@@ -335,13 +366,13 @@ TrainSummary Trainer::run() {
         v["step"] = st_.step;
         v["epoch"] = st_.epoch;
         v["lr_stepped_to"] = st_.lr;
-        log << v.dump() << "\n";
+        checked_write([&] { log.write_line(v.dump()); });
       }
     }
   }
   if (bar) bar->finish();
   st_.train_seconds = before + seconds_since(t0);
-  save_checkpoint(ckpt, params_, st_, config);
+  save(config);
 
   sum.steps = st_.step;
   sum.steps_this_run = st_.step - start_step;

@@ -4,6 +4,8 @@
 // (--resume continues where it stopped), a progress bar, a JSON-lines log of every loss term,
 // pictures (input / disparity / warped source), a profiler capture of one chosen step, and a
 // guard that stops on a non-finite loss or gradient naming the step and the first op at fault.
+// Every write is checked: a failed one (a full disk) stops the run naming the file and the
+// reason, and the last good checkpoint stays; no checkpoint holding a NaN is ever written.
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -94,6 +96,12 @@ class Trainer {
  private:
   void write_picture(const model::StepInputs& in);
   double validate();
+  // The checkpoint of the current state; a refusal (a non-finite value, a failed write) stops
+  // the run naming the tensor or the file, and the checkpoint kept.
+  void save(const std::map<std::string, std::string>& config);
+  template <class F>
+  void checked_write(F&& write);
+  std::string last_good() const;  // "the last good checkpoint is ... (step N)", for messages
   Device& dev_;
   TrainConfig cfg_;
   graph::ParamStore params_;
@@ -101,6 +109,7 @@ class Trainer {
   TrainState st_;
   Tensor norm_result_;
   int64_t pose_begin_ = 0, pose_end_ = 0;  // the pose networks' range of the parameter arena
+  int64_t good_step_ = -1;  // step of the checkpoint this run loaded or wrote last (-1: none)
 };
 
 }  // namespace vkdba::train
