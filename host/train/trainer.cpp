@@ -238,9 +238,9 @@ static void truncate_log(const std::string& path, int64_t last_step) {
   io::write_file_atomic(path, keep);
 }
 
-TrainSummary Trainer::run() {
+// The state to start from (the checkpoint's with --resume) and the log to append to.
+io::AppendFile Trainer::start(const std::map<std::string, std::string>& config) {
   fs::create_directories(cfg_.run_dir);
-  const auto config = run_config(cfg_);
   const std::string ckpt = checkpoint_path(), log_path = (fs::path(cfg_.run_dir) / "log.jsonl").string();
   good_step_ = -1;
   io::AppendFile log;
@@ -257,6 +257,39 @@ TrainSummary Trainer::run() {
     log = io::AppendFile(log_path, true);
   }
   if (cfg_.on_started) cfg_.on_started();
+  return log;
+}
+
+// The validation loss, logged; the rate halves after plateau_patience validations without gain.
+void Trainer::validate_and_log(io::AppendFile& log) {
+  const double val = validate();
+  nlohmann::json v;
+  v["step"] = st_.step;
+  v["val_loss"] = val;
+  if (val < st_.best_val * (1 - 1e-3)) {
+    st_.best_val = val;
+    st_.bad_vals = 0;
+  } else if (++st_.bad_vals >= cfg_.plateau_patience) {
+    st_.lr *= cfg_.lr_factor;
+    st_.bad_vals = 0;
+    v["lr_halved_to"] = st_.lr;
+  }
+  checked_write([&] { log.write_line(v.dump()); });
+}
+
+void Trainer::write_profile() {
+  const fs::path base = fs::path(cfg_.run_dir) / ("profile_step_" + std::to_string(st_.step));
+  checked_write([&] {
+    io::write_file_atomic(base.string() + ".txt", dev_.profiler().table(60));
+    io::write_file_atomic(base.string() + ".json", dev_.profiler().chrome_trace_json());
+  });
+  std::cerr << "\nprofile of step " << st_.step << ": " << base.string() << ".txt, " << base.string() << ".json\n";
+}
+
+TrainSummary Trainer::run() {
+  const auto config = run_config(cfg_);
+  const std::string ckpt = checkpoint_path();
+  io::AppendFile log = start(config);
 
   data::LoaderConfig lc = cfg_.data;
   lc.height = cfg_.model.height;
@@ -307,12 +340,7 @@ TrainSummary Trainer::run() {
       const double ms = 1000 * seconds_since(ts);
       if (profile) {
         dev_.set_profiling(false);
-        const fs::path base = fs::path(cfg_.run_dir) / ("profile_step_" + std::to_string(st_.step));
-        checked_write([&] {
-          io::write_file_atomic(base.string() + ".txt", dev_.profiler().table(60));
-          io::write_file_atomic(base.string() + ".json", dev_.profiler().chrome_trace_json());
-        });
-        std::cerr << "\nprofile of step " << st_.step << ": " << base.string() << ".txt, " << base.string() << ".json\n";
+        write_profile();
       }
       step_ms.push_back(ms);
       ++st_.batch_in_epoch;
@@ -336,21 +364,7 @@ TrainSummary Trainer::run() {
         bar->update(st_.step, extra);
       }
       if (cfg_.picture_every > 0 && st_.step % cfg_.picture_every == 0) checked_write([&] { write_picture(in); });
-      if (!cfg_.val_split.empty() && cfg_.val_every > 0 && st_.step % cfg_.val_every == 0) {
-        const double val = validate();
-        nlohmann::json v;
-        v["step"] = st_.step;
-        v["val_loss"] = val;
-        if (val < st_.best_val * (1 - 1e-3)) {
-          st_.best_val = val;
-          st_.bad_vals = 0;
-        } else if (++st_.bad_vals >= cfg_.plateau_patience) {
-          st_.lr *= cfg_.lr_factor;
-          st_.bad_vals = 0;
-          v["lr_halved_to"] = st_.lr;
-        }
-        checked_write([&] { log.write_line(v.dump()); });
-      }
+      if (!cfg_.val_split.empty() && cfg_.val_every > 0 && st_.step % cfg_.val_every == 0) validate_and_log(log);
       if (cfg_.checkpoint_every > 0 && st_.step % cfg_.checkpoint_every == 0) {
         st_.train_seconds = before + seconds_since(t0);
         save(config);
@@ -377,6 +391,12 @@ TrainSummary Trainer::run() {
   sum.steps = st_.step;
   sum.steps_this_run = st_.step - start_step;
   sum.seconds = seconds_since(t0);
+  sum.checkpoint = ckpt;
+  add_measurements(sum, step_ms);
+  return sum;
+}
+
+void Trainer::add_measurements(TrainSummary& sum, const std::vector<double>& step_ms) const {
   if (step_ms.size() > 2) {
     double s = 0;
     for (size_t i = 2; i < step_ms.size(); ++i) s += step_ms[i];
@@ -389,9 +409,7 @@ TrainSummary Trainer::run() {
   sum.unplanned_activation_bytes = ex.unplanned_bytes();
   sum.param_bytes = params_.values().bytes() + 3 * params_.grads().bytes();
   sum.device_peak_bytes = dev_.peak_bytes_allocated();
-  sum.checkpoint = ckpt;
   sum.memory_summary = ex.memory_summary();
-  return sum;
 }
 
 }  // namespace vkdba::train

@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "host/common/file_io.h"
 #include "host/data/loader.h"
 #include "host/graph/params.h"
 #include "host/model/model.h"
@@ -102,6 +103,10 @@ class Trainer {
   template <class F>
   void checked_write(F&& write);
   std::string last_good() const;  // "the last good checkpoint is ... (step N)", for messages
+  io::AppendFile start(const std::map<std::string, std::string>& config);
+  void validate_and_log(io::AppendFile& log);
+  void write_profile();
+  void add_measurements(TrainSummary& sum, const std::vector<double>& step_ms) const;
   Device& dev_;
   TrainConfig cfg_;
   graph::ParamStore params_;
