@@ -205,7 +205,7 @@ std::string Trainer::last_good() const {
 void Trainer::save(const std::map<std::string, std::string>& config) {
   try {
     save_checkpoint(checkpoint_path(), params_, st_, config);
-  } catch (const Error& e) {
+  } catch (const std::exception& e) {  // vkdba::Error, or a folder that cannot be made
     fail("step ", st_.step, ": ", e.what(), "; the run stops: ", last_good());
   }
   good_step_ = st_.step;
@@ -216,7 +216,7 @@ template <class F>
 void Trainer::checked_write(F&& write) {
   try {
     write();
-  } catch (const Error& e) {
+  } catch (const std::exception& e) {  // vkdba::Error, or a folder that cannot be made
     fail("step ", st_.step, ": ", e.what(), "; the run stops: ", last_good());
   }
 }
