@@ -10,8 +10,10 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 
+#include "host/common/file_io.h"
 #include "host/common/progress.h"
 #include "host/eval/colormap.h"
+#include "host/eval/depth_io.h"
 #include "host/eval/plot.h"
 #include "host/eval/report.h"
 #include "kernels/basic.h"
@@ -99,8 +101,8 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
     graph::CheckResult r = ex.run_checked(rec);
     fail("step ", st_.step + 1, ": the ", std::isfinite(out["loss"]) ? "gradient" : "loss", " is not finite (loss ",
          out["loss"], ", gradient norm ", norm[1], "); ",
-         r.ok ? "no single op produced it when re-run op by op" : r.message(),
-         ". The parameters were not updated; the last good checkpoint is ", checkpoint_path());
+         r.ok ? "no single op produced it when re-run op by op" : r.message(), ". The parameters were not updated; ",
+         last_good());
   }
   ops::AdamParams ap;
   ap.lr = static_cast<float>(st_.lr);
@@ -192,41 +194,102 @@ void Trainer::write_picture(const model::StepInputs& in) {
   fs::create_directories(dir);
   char name[64];
   std::snprintf(name, sizeof name, "step_%06lld.png", static_cast<long long>(st_.step));
-  cv::imwrite((dir / name).string(), grid);
+  eval::write_image((dir / name).string(), grid);
 }
 
-// Keeps only the log lines of steps the checkpoint has (a killed run may have logged more).
+std::string Trainer::last_good() const {
+  if (good_step_ < 0) return "no checkpoint of this run was written before it";
+  return "the last good checkpoint is " + checkpoint_path() + " (step " + std::to_string(good_step_) + ")";
+}
+
+void Trainer::save(const std::map<std::string, std::string>& config) {
+  try {
+    save_checkpoint(checkpoint_path(), params_, st_, config);
+  } catch (const std::exception& e) {  // vkdba::Error, or a folder that cannot be made
+    fail("step ", st_.step, ": ", e.what(), "; the run stops: ", last_good());
+  }
+  good_step_ = st_.step;
+}
+
+// A failed write (a full disk) stops the run naming the file, the reason and what is kept.
+template <class F>
+void Trainer::checked_write(F&& write) {
+  try {
+    write();
+  } catch (const std::exception& e) {  // vkdba::Error, or a folder that cannot be made
+    fail("step ", st_.step, ": ", e.what(), "; the run stops: ", last_good());
+  }
+}
+
+// Keeps only the log lines of steps the checkpoint has (a killed run may have logged more, or
+// half a line), rewritten atomically so a kill now loses nothing.
 static void truncate_log(const std::string& path, int64_t last_step) {
   if (!fs::exists(path)) return;
   std::ifstream in(path);
-  std::vector<std::string> keep;
-  std::string line;
+  std::string keep, line;
   while (std::getline(in, line)) {
     if (line.empty()) continue;
     auto j = nlohmann::json::parse(line, nullptr, false);
-    if (!j.is_discarded() && j.contains("step") && j["step"].get<int64_t>() <= last_step) keep.push_back(line);
+    if (!j.is_discarded() && j.is_object() && j.contains("step") && j["step"].is_number_integer() &&
+        j["step"].get<int64_t>() <= last_step)
+      keep += line + "\n";
   }
   in.close();
-  std::ofstream out(path, std::ios::trunc);
-  for (auto& l : keep) out << l << "\n";
+  io::write_file_atomic(path, keep);
 }
 
-TrainSummary Trainer::run() {
+// The state to start from (the checkpoint's with --resume) and the log to append to.
+io::AppendFile Trainer::start(const std::map<std::string, std::string>& config) {
   fs::create_directories(cfg_.run_dir);
-  const auto config = run_config(cfg_);
   const std::string ckpt = checkpoint_path(), log_path = (fs::path(cfg_.run_dir) / "log.jsonl").string();
+  good_step_ = -1;
+  io::AppendFile log;
   if (cfg_.resume && fs::exists(ckpt)) {
     st_ = load_checkpoint(ckpt, params_, config);
+    good_step_ = st_.step;
     std::cerr << "resuming from " << ckpt << " at step " << st_.step << " (epoch " << st_.epoch << ", lr " << st_.lr << ")\n";
     truncate_log(log_path, st_.step);
+    log = io::AppendFile(log_path, false);
   } else {
     if (cfg_.resume) std::cerr << "no checkpoint at " << ckpt << ": starting from scratch\n";
     st_ = TrainState{};
     st_.lr = cfg_.lr;
-    std::ofstream(log_path, std::ios::trunc);
+    log = io::AppendFile(log_path, true);
   }
   if (cfg_.on_started) cfg_.on_started();
-  std::ofstream log(log_path, std::ios::app);
+  return log;
+}
+
+// The validation loss, logged; the rate halves after plateau_patience validations without gain.
+void Trainer::validate_and_log(io::AppendFile& log) {
+  const double val = validate();
+  nlohmann::json v;
+  v["step"] = st_.step;
+  v["val_loss"] = val;
+  if (val < st_.best_val * (1 - 1e-3)) {
+    st_.best_val = val;
+    st_.bad_vals = 0;
+  } else if (++st_.bad_vals >= cfg_.plateau_patience) {
+    st_.lr *= cfg_.lr_factor;
+    st_.bad_vals = 0;
+    v["lr_halved_to"] = st_.lr;
+  }
+  checked_write([&] { log.write_line(v.dump()); });
+}
+
+void Trainer::write_profile() {
+  const fs::path base = fs::path(cfg_.run_dir) / ("profile_step_" + std::to_string(st_.step));
+  checked_write([&] {
+    io::write_file_atomic(base.string() + ".txt", dev_.profiler().table(60));
+    io::write_file_atomic(base.string() + ".json", dev_.profiler().chrome_trace_json());
+  });
+  std::cerr << "\nprofile of step " << st_.step << ": " << base.string() << ".txt, " << base.string() << ".json\n";
+}
+
+TrainSummary Trainer::run() {
+  const auto config = run_config(cfg_);
+  const std::string ckpt = checkpoint_path();
+  io::AppendFile log = start(config);
 
   data::LoaderConfig lc = cfg_.data;
   lc.height = cfg_.model.height;
@@ -271,16 +334,13 @@ TrainSummary Trainer::run() {
         model_->upload(in);
         Recorder rec(dev_);
         graph::CheckResult r = model_->executor().run_checked(rec);
-        if (!r.ok) fail("step ", st_.step + 1, ": ", r.message(), "; the last good checkpoint is ", ckpt);
+        if (!r.ok) fail("step ", st_.step + 1, ": ", r.message(), "; ", last_good());
       }
       terms = step(in);
       const double ms = 1000 * seconds_since(ts);
       if (profile) {
         dev_.set_profiling(false);
-        const fs::path base = fs::path(cfg_.run_dir) / ("profile_step_" + std::to_string(st_.step));
-        std::ofstream(base.string() + ".txt") << dev_.profiler().table(60);
-        dev_.profiler().write_chrome_trace(base.string() + ".json");
-        std::cerr << "\nprofile of step " << st_.step << ": " << base.string() << ".txt, " << base.string() << ".json\n";
+        write_profile();
       }
       step_ms.push_back(ms);
       ++st_.batch_in_epoch;
@@ -291,8 +351,7 @@ TrainSummary Trainer::run() {
       for (auto& [k, v] : terms) j[k] = v;
       j["step_ms"] = ms;
       j["time_s"] = before + seconds_since(t0);
-      log << j.dump() << "\n";
-      log.flush();
+      checked_write([&] { log.write_line(j.dump()); });
       sum.last_loss = terms["loss"];
       if (!bar && cfg_.progress && step_ms.size() == 3 && cfg_.minutes > 0) {
         // Only a time limit: estimate the step count from the first steps.
@@ -304,25 +363,11 @@ TrainSummary Trainer::run() {
         std::snprintf(extra, sizeof extra, "loss %.4f lr %.2g", terms["loss"], st_.lr);
         bar->update(st_.step, extra);
       }
-      if (cfg_.picture_every > 0 && st_.step % cfg_.picture_every == 0) write_picture(in);
-      if (!cfg_.val_split.empty() && cfg_.val_every > 0 && st_.step % cfg_.val_every == 0) {
-        const double val = validate();
-        nlohmann::json v;
-        v["step"] = st_.step;
-        v["val_loss"] = val;
-        if (val < st_.best_val * (1 - 1e-3)) {
-          st_.best_val = val;
-          st_.bad_vals = 0;
-        } else if (++st_.bad_vals >= cfg_.plateau_patience) {
-          st_.lr *= cfg_.lr_factor;
-          st_.bad_vals = 0;
-          v["lr_halved_to"] = st_.lr;
-        }
-        log << v.dump() << "\n";
-      }
+      if (cfg_.picture_every > 0 && st_.step % cfg_.picture_every == 0) checked_write([&] { write_picture(in); });
+      if (!cfg_.val_split.empty() && cfg_.val_every > 0 && st_.step % cfg_.val_every == 0) validate_and_log(log);
       if (cfg_.checkpoint_every > 0 && st_.step % cfg_.checkpoint_every == 0) {
         st_.train_seconds = before + seconds_since(t0);
-        save_checkpoint(ckpt, params_, st_, config);
+        save(config);
       }
     }
     if (!done()) {
@@ -335,17 +380,23 @@ TrainSummary Trainer::run() {
         v["step"] = st_.step;
         v["epoch"] = st_.epoch;
         v["lr_stepped_to"] = st_.lr;
-        log << v.dump() << "\n";
+        checked_write([&] { log.write_line(v.dump()); });
       }
     }
   }
   if (bar) bar->finish();
   st_.train_seconds = before + seconds_since(t0);
-  save_checkpoint(ckpt, params_, st_, config);
+  save(config);
 
   sum.steps = st_.step;
   sum.steps_this_run = st_.step - start_step;
   sum.seconds = seconds_since(t0);
+  sum.checkpoint = ckpt;
+  add_measurements(sum, step_ms);
+  return sum;
+}
+
+void Trainer::add_measurements(TrainSummary& sum, const std::vector<double>& step_ms) const {
   if (step_ms.size() > 2) {
     double s = 0;
     for (size_t i = 2; i < step_ms.size(); ++i) s += step_ms[i];
@@ -358,9 +409,7 @@ TrainSummary Trainer::run() {
   sum.unplanned_activation_bytes = ex.unplanned_bytes();
   sum.param_bytes = params_.values().bytes() + 3 * params_.grads().bytes();
   sum.device_peak_bytes = dev_.peak_bytes_allocated();
-  sum.checkpoint = ckpt;
   sum.memory_summary = ex.memory_summary();
-  return sum;
 }
 
 }  // namespace vkdba::train
