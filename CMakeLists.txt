@@ -58,9 +58,11 @@ vkdba_folder_library(vkdba_data DIRS host/data DEPS vkdba_common Eigen3::Eigen $
                      INCLUDES ${OpenCV_INCLUDE_DIRS})
 vkdba_folder_library(vkdba_eval DIRS host/eval DEPS vkdba_common vkdba_data Eigen3::Eigen ${OpenCV_LIBS})
 vkdba_folder_library(vkdba_model DIRS host/graph host/model host/train DEPS vkdba_kernels vkdba_data vkdba_eval)
+# The command line's option table and its checks (CLI11 parses; the model knows no flag names).
+vkdba_folder_library(vkdba_cli DIRS host/cli DEPS vkdba_model)
 
 add_library(vkdba_all INTERFACE)
-target_link_libraries(vkdba_all INTERFACE vkdba_model vkdba_kernels vkdba_runtime vkdba_data vkdba_eval vkdba_common)
+target_link_libraries(vkdba_all INTERFACE vkdba_cli vkdba_model vkdba_kernels vkdba_runtime vkdba_data vkdba_eval vkdba_common)
 
 # tools/<name>.cpp -> executable <name>
 file(GLOB TOOL_SRCS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tools/*.cpp)

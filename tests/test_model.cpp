@@ -42,7 +42,7 @@ static std::vector<float> sin_weights(int64_t n, int k) {
   return w;
 }
 
-// The options' names read back to the same value; a bad one names the option and its choices.
+// The names read back to the same value; a bad one names what it is and the choices.
 TEST(ModelOptions, NamesRoundTrip) {
   for (BAMode m : {BAMode::Off, BAMode::On, BAMode::Prior}) EXPECT_EQ(parse_ba_mode(ba_mode_name(m)), m);
   for (SynthesisDepth d : {SynthesisDepth::Refined, SynthesisDepth::Network, SynthesisDepth::Both})
@@ -53,7 +53,7 @@ TEST(ModelOptions, NamesRoundTrip) {
     parse_ba_mode("of");
     FAIL() << "no error";
   } catch (const Error& e) {
-    EXPECT_STREQ(e.what(), "--ba takes off, on or prior, not 'of'");
+    EXPECT_STREQ(e.what(), "unknown BA mode 'of' (off, on or prior)");
   }
   try {
     choice("--decoder-bn", "yes", std::array{"off", "on"});

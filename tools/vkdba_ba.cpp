@@ -11,6 +11,7 @@
 #include <cstdlib>
 #include <string>
 
+#include "host/cli/ba_command.h"
 #include "host/common/safetensors.h"
 #include "host/runtime/runtime.h"
 #include "kernels/ba.h"
@@ -20,24 +21,6 @@ using namespace vkdba;
 namespace {
 
 const char* kMlpNames[6] = {"mlp.0.weight", "mlp.0.bias", "mlp.1.weight", "mlp.1.bias", "mlp.2.weight", "mlp.2.bias"};
-
-double number(const std::string& what, const std::string& v) {
-  char* end = nullptr;
-  double x = std::strtod(v.c_str(), &end);
-  if (v.empty() || *end != 0) fail("option ", what, ": '", v, "' is not a number");
-  return x;
-}
-
-void set_option(BAOptions& o, const std::string& key, const std::string& v) {
-  if (key == "iterations") o.iterations = static_cast<int>(number(key, v));
-  else if (key == "eps") o.eps = number(key, v);
-  else if (key == "tau") o.tau = number(key, v);
-  else if (key == "lambda_min") o.lambda_min = number(key, v);
-  else if (key == "depth_prior") o.depth_prior = number(key, v);
-  else if (key == "truncate") o.truncate = static_cast<int>(number(key, v));
-  else if (key == "stop_grad_jacobian") o.stop_grad_jacobian = number(key, v) != 0;
-  else fail("unknown option '", key, "'");
-}
 
 int run(int argc, char** argv) {
   if (argc < 3) {
@@ -51,7 +34,7 @@ int run(int argc, char** argv) {
   BAOptions o;
   o.levels = 1;
   for (const char* key : {"iterations", "eps", "tau", "lambda_min", "depth_prior", "truncate", "stop_grad_jacobian"})
-    if (in.metadata.count(key)) set_option(o, key, in.metadata.at(key));
+    if (in.metadata.count(key)) cli::set_ba_option(o, key, in.metadata.at(key), std::string(argv[1]) + " metadata " + key);
   for (int i = 3; i < argc; ++i) {
     std::string a = argv[i];
     if (a.rfind("--", 0) != 0) fail("unexpected argument '", a, "'");
@@ -63,8 +46,11 @@ int run(int argc, char** argv) {
       continue;
     }
     if (i + 1 >= argc) fail("option ", a, " needs a value");
-    set_option(o, key, argv[++i]);
+    cli::set_ba_option(o, key, argv[i + 1], a);
+    ++i;
   }
+  cli::check_ba_options(o);
+  cli::check_ba_inputs(in);
   const HostTensor& ft = in.get("feat_t");
   if (ft.shape.size() != 4) fail("tensor feat_t has shape ", shape_str(ft.shape), ", expected [B,C,H,W]");
   const int64_t B = ft.shape[0], C = ft.shape[1], H = ft.shape[2], W = ft.shape[3];

@@ -4,6 +4,7 @@
 // networks, BA). A model whose backward chain and optimiser work drives the photometric loss
 // well below the identity loss within a few dozen steps.
 //   vkdba_overfit [--data DIR] [--steps N] [--lr X] [--pose-lr-scale X] [--ba off|on|prior] [--init-depth X]
+//                 [--disp-heads independent|residual] (the main command's options: vkdba_overfit --help)
 //                 (prints the loss, gradient norms and, every 10 steps, the batch's own depth abs_rel)
 //   vkdba_overfit --baselines   (scores the ground truth, a flat map and a ground plane)
 //   vkdba_overfit --gt-check    (the first batch warped with the generator's exact depth and pose)
@@ -22,6 +23,7 @@
 #include <Eigen/Dense>
 #include <opencv2/imgproc.hpp>
 
+#include "host/cli/command_line.h"
 #include "host/data/gen/dataset.h"
 #include "host/data/image_io.h"
 #include "host/data/odometry.h"
@@ -207,54 +209,42 @@ static void pose_check(Device& dev, const std::string& ckpt, const model::ModelC
 }
 
 int main(int argc, char** argv) {
+  // The main command's options, by the same names and checks; a learning check's own defaults:
+  // BA off, 40 steps at Monodepth2's rate.
+  cli::Settings base = cli::preset_settings("cpu");
+  base.train.model.ba = model::BAMode::Off;
+  base.train.steps = 40;
+  base.train.lr = 2e-4f;
+  CLI::App app{"vkdba_overfit: trains the model on one batch and prints the loss beside the identity loss, the "
+               "gradient norm of each parameter group and, every 10 steps, the batch's own depth abs_rel"};
+  cli::report_parse_errors(app, "vkdba_overfit");
+  bool baselines = false, gtcheck = false, exactpose = false;
+  std::string posecheck;
+  app.add_flag("--baselines", baselines, "score the ground truth, a flat map and a ground plane");
+  app.add_flag("--gt-check", gtcheck, "the first batch warped with the generator's exact depth and pose");
+  app.add_flag("--exact-pose", exactpose, "depth alone, learnt with the generator's exact poses (--ba off --depth-norm none)");
+  app.add_option("--pose-check", posecheck, "a checkpoint's pose network against the exact translations")->type_name("CKPT");
   try {
-    std::string data = "runs/data", ba = "off";
-    int steps = 40;
-    bool baselines = false, gtcheck = false, exactpose = false, residual = false;
-    std::string posecheck;
-    double tscale = 0.01;
-    std::string depth_norm = "depth";
-    std::string synthesis = "refined";
-    double lr = 2e-4, pose_lr_scale = 1, init_depth = model::ModelConfig::kInitDepthGeometric;
-    for (int i = 1; i < argc; ++i) {
-      const std::string f = argv[i];
-      auto val = [&]() -> std::string {
-        if (i + 1 >= argc) fail(f, " needs a value");
-        return argv[++i];
-      };
-      if (f == "--data") data = val();
-      else if (f == "--steps") steps = std::stoi(val());
-      else if (f == "--lr") lr = std::stod(val());
-      else if (f == "--pose-lr-scale") pose_lr_scale = std::stod(val());
-      else if (f == "--ba") ba = val();
-      else if (f == "--baselines") baselines = true;
-      else if (f == "--gt-check") gtcheck = true;
-      else if (f == "--exact-pose") exactpose = true;
-      else if (f == "--residual-heads") residual = true;
-      else if (f == "--pose-check") posecheck = val();
-      else if (f == "--translation-scale") tscale = std::stod(val());
-      else if (f == "--depth-norm") depth_norm = val();
-      else if (f == "--init-depth") init_depth = std::stod(val());
-      else if (f == "--synthesis-depth") synthesis = val();
-      else fail("unknown option '", f, "' (--data DIR, --steps N, --lr X, --pose-lr-scale X, --ba off|on|prior, --baselines, "
-                "--gt-check, --exact-pose, --residual-heads, --pose-check CKPT, --translation-scale X, --depth-norm depth|disp|none, --init-depth X, --synthesis-depth refined|network|both)");
+    cli::TableOptions table(app, {"--data", "--steps", "--lr", "--pose-lr-scale", "--ba", "--translation-scale", "--depth-norm",
+                                  "--init-depth", "--synthesis-depth", "--disp-heads"}, &base);
+    try {
+      app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+      return app.exit(e) == 0 ? 0 : 1;
     }
+    cli::Settings set = base;
+    cli::apply(table.given(), set);
+    const int64_t steps = set.train.steps;
     Device dev;
     train::TrainConfig tc;
-    tc.model = model::preset_config("cpu");
-    tc.model.ba = model::parse_ba_mode(ba);
-    tc.model.translation_scale = static_cast<float>(tscale);
-    tc.model.depth_norm = model::parse_depth_norm(depth_norm);
-    tc.model.init_depth = static_cast<float>(init_depth);
-    tc.model.synthesis = model::parse_synthesis_depth(synthesis);
-    tc.model.decoder.residual_heads = residual;
+    tc.model = set.train.model;
     if (exactpose) {
       // The generator's poses are in metres, so the depth must be too: no normalisation.
       if (tc.model.ba != model::BAMode::Off || tc.model.depth_norm != model::DepthNorm::None)
         fail("--exact-pose needs --ba off and --depth-norm none (the exact poses are in metres)");
       tc.model.given_pose = true;
     }
-    const auto ds = data::generate_default_dataset(data, 0, tc.model.height, tc.model.width);
+    const auto ds = data::generate_default_dataset(set.data, 0, tc.model.height, tc.model.width);
     tc.data.root = ds.root;
     tc.data.split_file = ds.train_split;
     tc.data.height = tc.model.height;
@@ -262,8 +252,8 @@ int main(int argc, char** argv) {
     tc.data.batch = tc.model.batch;
     tc.data.snippet = tc.model.sources + 1;
     tc.data.augment = false;
-    tc.lr = static_cast<float>(lr);
-    tc.pose_lr_scale = static_cast<float>(pose_lr_scale);
+    tc.lr = set.train.lr;
+    tc.pose_lr_scale = set.train.pose_lr_scale;
     tc.progress = false;
     if (!posecheck.empty()) {
       pose_check(dev, posecheck, tc.model, ds.odometry_root + "/sequences/09/image_2", ds.odometry_root + "/poses/09.txt", 6);

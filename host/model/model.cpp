@@ -20,21 +20,28 @@ namespace vkdba::model {
 using graph::Ctx;
 using graph::NodeSpec;
 
-// Each option's names in its enum's order.
-constexpr std::array<const char*, 3> kBAModes = {"off", "on", "prior"};
-constexpr std::array<const char*, 3> kSynthesisDepths = {"refined", "network", "both"};
-constexpr std::array<const char*, 3> kDepthNorms = {"depth", "disp", "none"};
-
-const char* ba_mode_name(BAMode m) { return kBAModes[static_cast<size_t>(m)]; }
-BAMode parse_ba_mode(const std::string& s) { return static_cast<BAMode>(choice("--ba", s, kBAModes)); }
-
-const char* synthesis_depth_name(SynthesisDepth s) { return kSynthesisDepths[static_cast<size_t>(s)]; }
-SynthesisDepth parse_synthesis_depth(const std::string& s) {
-  return static_cast<SynthesisDepth>(choice("--synthesis-depth", s, kSynthesisDepths));
+// The index of s among names, or an error naming what it is and the choices.
+template <class Names>
+static size_t index_of(const char* what, const std::string& s, const Names& names) {
+  for (size_t i = 0; i < names.size(); ++i)
+    if (s == names[i]) return i;
+  std::string list;
+  for (size_t k = 0; k < names.size(); ++k) list += std::string(k == 0 ? "" : k + 1 == names.size() ? " or " : ", ") + names[k];
+  fail("unknown ", what, " '", s, "' (", list, ")");
 }
 
-const char* depth_norm_name(DepthNorm n) { return kDepthNorms[static_cast<size_t>(n)]; }
-DepthNorm parse_depth_norm(const std::string& s) { return static_cast<DepthNorm>(choice("--depth-norm", s, kDepthNorms)); }
+const char* ba_mode_name(BAMode m) { return kBAModeNames[static_cast<size_t>(m)]; }
+BAMode parse_ba_mode(const std::string& s) { return static_cast<BAMode>(index_of("BA mode", s, kBAModeNames)); }
+
+const char* synthesis_depth_name(SynthesisDepth s) { return kSynthesisDepthNames[static_cast<size_t>(s)]; }
+SynthesisDepth parse_synthesis_depth(const std::string& s) {
+  return static_cast<SynthesisDepth>(index_of("synthesis depth", s, kSynthesisDepthNames));
+}
+
+const char* depth_norm_name(DepthNorm n) { return kDepthNormNames[static_cast<size_t>(n)]; }
+DepthNorm parse_depth_norm(const std::string& s) {
+  return static_cast<DepthNorm>(index_of("depth normalisation", s, kDepthNormNames));
+}
 
 ModelConfig preset_config(const std::string& name) {
   ModelConfig c;

@@ -18,18 +18,22 @@
 
 namespace vkdba::model {
 
+// Each option's names in its enum's order (the command line offers these).
 enum class BAMode { Off, On, Prior };
+inline constexpr std::array<const char*, 3> kBAModeNames = {"off", "on", "prior"};
 
 // How the depth CNN's depth is normalised before BA and view synthesis (translations then live
 // in those units): DepthMean divides depth by its per-image mean (the spec's reading);
 // DispMean divides the disparity (1 / depth) by its per-image mean (DDVO's code); None uses the
 // depth as it is (Monodepth2).
 enum class DepthNorm { DepthMean, DispMean, None };
+inline constexpr std::array<const char*, 3> kDepthNormNames = {"depth", "disp", "none"};
 const char* depth_norm_name(DepthNorm n);
 DepthNorm parse_depth_norm(const std::string& s);  // "depth" | "disp" | "none"
 // With BA, the depth of the scale-0 view synthesis: the BA-refined depth (the spec), the depth
 // CNN's own (the refined poses either way), or both, as two terms.
 enum class SynthesisDepth { Refined, Network, Both };
+inline constexpr std::array<const char*, 3> kSynthesisDepthNames = {"refined", "network", "both"};
 const char* synthesis_depth_name(SynthesisDepth s);
 SynthesisDepth parse_synthesis_depth(const std::string& s);  // "refined" | "network" | "both"
 const char* ba_mode_name(BAMode m);

@@ -195,7 +195,8 @@ void Trainer::write_picture(const model::StepInputs& in) {
   cv::imwrite((dir / name).string(), grid);
 }
 
-// Keeps only the log lines of steps the checkpoint has (a killed run may have logged more).
+// Keeps only the log lines of steps the checkpoint has (a killed run may have logged more); the
+// kept lines replace the log whole (a temporary file renamed over it), so a crash loses nothing.
 static void truncate_log(const std::string& path, int64_t last_step) {
   if (!fs::exists(path)) return;
   std::ifstream in(path);
@@ -207,27 +208,28 @@ static void truncate_log(const std::string& path, int64_t last_step) {
     if (!j.is_discarded() && j.contains("step") && j["step"].get<int64_t>() <= last_step) keep.push_back(line);
   }
   in.close();
-  std::ofstream out(path, std::ios::trunc);
-  for (auto& l : keep) out << l << "\n";
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    for (auto& l : keep) out << l << "\n";
+    out.flush();
+    if (!out) fail("cannot write ", tmp);
+  }
+  fs::rename(tmp, path);
 }
 
 TrainSummary Trainer::run() {
-  fs::create_directories(cfg_.run_dir);
   const auto config = run_config(cfg_);
   const std::string ckpt = checkpoint_path(), log_path = (fs::path(cfg_.run_dir) / "log.jsonl").string();
-  if (cfg_.resume && fs::exists(ckpt)) {
+  // Everything that can refuse the run comes before the run folder changes: the checkpoint to
+  // resume from, then the data.
+  if (cfg_.resume) {
+    if (!fs::exists(ckpt)) fail("no checkpoint at ", ckpt, " to resume from");
     st_ = load_checkpoint(ckpt, params_, config);
-    std::cerr << "resuming from " << ckpt << " at step " << st_.step << " (epoch " << st_.epoch << ", lr " << st_.lr << ")\n";
-    truncate_log(log_path, st_.step);
   } else {
-    if (cfg_.resume) std::cerr << "no checkpoint at " << ckpt << ": starting from scratch\n";
     st_ = TrainState{};
     st_.lr = cfg_.lr;
-    std::ofstream(log_path, std::ios::trunc);
   }
-  if (cfg_.on_started) cfg_.on_started();
-  std::ofstream log(log_path, std::ios::app);
-
   data::LoaderConfig lc = cfg_.data;
   lc.height = cfg_.model.height;
   lc.width = cfg_.model.width;
@@ -238,16 +240,28 @@ TrainSummary Trainer::run() {
   if (loader.batches_per_epoch() == 0)
     fail("the training split ", lc.split_file, " has ", loader.size(), " snippets: not one batch of ", lc.batch);
 
+  fs::create_directories(cfg_.run_dir);
+  if (cfg_.resume) {
+    std::cerr << "resuming from " << ckpt << " at step " << st_.step << " (epoch " << st_.epoch << ", lr " << st_.lr << ")\n";
+    truncate_log(log_path, st_.step);
+  } else if (fs::exists(log_path)) {
+    // A fresh run starts a new log; the one it replaces is kept beside it.
+    fs::rename(log_path, log_path + ".prev");
+  }
+  if (cfg_.on_started) cfg_.on_started();
+  std::ofstream log(log_path, std::ios::app);
+
   TrainSummary sum;
   const int64_t start_step = st_.step;
   const auto t0 = Clock::now();
   const double before = st_.train_seconds;
-  std::unique_ptr<Progress> bar;
   std::vector<double> step_ms;
-  auto make_bar = [&](int64_t total) {
-    if (cfg_.progress) bar = std::make_unique<Progress>("train", total);
-  };
-  if (cfg_.steps > 0) make_bar(cfg_.steps);
+  // The bar counts steps to the first limit: the epochs', --steps', or the time's (estimated
+  // from the first steps).
+  int64_t total = static_cast<int64_t>(cfg_.epochs) * static_cast<int64_t>(loader.batches_per_epoch());
+  if (cfg_.steps > 0) total = std::min(total, cfg_.steps);
+  std::unique_ptr<Progress> bar;
+  if (cfg_.progress) bar = std::make_unique<Progress>("train", total, start_step, "steps");
   auto out_of_time = [&] { return cfg_.minutes > 0 && seconds_since(t0) > cfg_.minutes * 60; };
   auto done = [&] { return (cfg_.steps > 0 && st_.step >= cfg_.steps) || out_of_time(); };
 
@@ -294,10 +308,10 @@ TrainSummary Trainer::run() {
       log << j.dump() << "\n";
       log.flush();
       sum.last_loss = terms["loss"];
-      if (!bar && cfg_.progress && step_ms.size() == 3 && cfg_.minutes > 0) {
-        // Only a time limit: estimate the step count from the first steps.
+      if (bar && step_ms.size() == 3 && cfg_.minutes > 0) {
+        // A time limit: estimate its step count from the first steps.
         const double per = (step_ms[1] + step_ms[2]) / 2000.0;
-        make_bar(st_.step + static_cast<int64_t>(std::max(0.0, cfg_.minutes * 60 - seconds_since(t0)) / per));
+        bar->set_total(std::min(total, st_.step + static_cast<int64_t>(std::max(0.0, cfg_.minutes * 60 - seconds_since(t0)) / per)));
       }
       if (bar) {
         char extra[96];

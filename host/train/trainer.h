@@ -27,7 +27,7 @@ struct TrainConfig {
   int64_t steps = 0;         // stop after this many steps in all (0: no limit)
   double minutes = 0;        // stop after this much training time in this run (0: no limit)
   int epochs = 20;           // stop after this many epochs
-  float lr = 2e-4f;
+  float lr = 2e-4f;          // Monodepth2's; preset_train_config sets each preset's
   // The pose networks' learning rate is lr times this. The warp sees mean-normalised depth,
   // so the translation must grow from ~0.01 v at initialisation to ~0.04 (0.8 m per frame over
   // a ~20 m mean depth) by training the pose networks alone. (Measured on one batch: 10x did
@@ -61,6 +61,9 @@ struct TrainConfig {
   // Testing hook: called before each step's record with the step number.
   std::function<void(int64_t step, graph::ParamStore&)> before_step;
 };
+
+// A preset's model (model::preset_config) and the schedule that goes with it: its learning rate.
+TrainConfig preset_train_config(const std::string& preset);
 
 struct TrainSummary {
   int64_t steps = 0;            // total optimizer steps (including those before a resume)
