@@ -114,3 +114,6 @@ set_tests_properties(shader_error_names_file_and_line PROPERTIES
 
 # The command line: a run folder's saved options make eval need only --run.
 add_test(NAME cli_run_options COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_run_options.sh $<TARGET_FILE:vkdba>)
+# Every command checks its values, folders and inputs before it acts.
+add_test(NAME cli_checks COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_checks.sh $<TARGET_FILE:vkdba>
+         $<TARGET_FILE:vkdba_ba> $<TARGET_FILE:vkdba_overfit>)
