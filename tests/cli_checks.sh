@@ -63,6 +63,16 @@ cp "$T/r/checkpoint.safetensors" "$T/r/options.txt" "$T/nolog/"
 refused "$VKDBA" "eval --run $T/nolog" "has no log.jsonl"
 [ ! -e "$T/nolog/eval.json" ] || { echo "eval wrote eval.json before failing"; exit 1; }
 
+# The default schedule (epochs, no --steps) shows its progress: step of the epochs' total, loss,
+# steps/s, ETA, as plain lines where stderr is no terminal.
+cp -r "$T/data" "$T/small"
+head -n 8 "$T/data/splits/train_files.txt" > "$T/small/splits/train_files.txt"
+"$VKDBA" train --preset tiny --ba off --epochs 1 --data "$T/small" --run "$T/p" --val-every 0 > "$T/progress.log" 2>&1 ||
+  { cat "$T/progress.log"; exit 1; }
+n=$(grep -c '"loss"' "$T/p/log.jsonl")
+grep -qE "^train \[#+\] $n/$n [0-9.]+ steps/s ETA [0-9:]+ loss [0-9.]+" "$T/progress.log" ||
+  { echo "no progress line of $n/$n steps:"; cat "$T/progress.log"; exit 1; }
+
 # vkdba_ba: a one-level problem (B=1, S=1, C=2, 8x8) in safetensors, then broken copies of it.
 python3 - "$T" <<'EOF'
 import json, math, struct, sys

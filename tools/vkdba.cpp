@@ -314,8 +314,12 @@ int main(int argc, char** argv) {
     cli::TableOptions table(app);
     try {
       app.parse(argc, argv);
+    } catch (const CLI::CallForHelp&) {
+      // After a command too: the one list of options (CLI11 would show the command's own).
+      std::cout << app.get_formatter()->make_help(&app, "vkdba", CLI::AppFormatMode::Normal);
+      return 0;
     } catch (const CLI::ParseError& e) {
-      return app.exit(e) == 0 ? 0 : 1;  // --help: 0
+      return app.exit(e) == 0 ? 0 : 1;
     }
     const cli::Given command_line = table.given();
     // The command line's values are checked first, alone; the checks between options wait for

@@ -60,7 +60,8 @@ std::string widths_text(const std::array<int, 5>& ch) {
   return s;
 }
 
-std::vector<Option> make_table() {
+// Where the run and its data live, the BA layer, the schedule.
+std::vector<Option> run_rows() {
   using S = Settings;
   using V = Value;
   const auto onoff = std::vector<std::string>{"off", "on"};
@@ -109,6 +110,15 @@ std::vector<Option> make_table() {
        [](S& s, const V& v) { s.train.pose_lr_scale = f32(v.number); }, [](const S& s) { return num(s.train.pose_lr_scale); }},
       {"--max-depth", "X", "depth of disparity 0 (Monodepth2's)", positive(), true, "model.depth_range",
        [](S& s, const V& v) { s.train.model.max_depth = f32(v.number); }, [](const S& s) { return num(s.train.model.max_depth); }},
+  };
+}
+
+// The loss, the networks and the weights.
+std::vector<Option> loss_rows() {
+  using S = Settings;
+  using V = Value;
+  const auto onoff = std::vector<std::string>{"off", "on"};
+  return {
       {"--synthesis-depth", "WHICH", "depth the scale-0 view synthesis uses with BA",
        one_of(names(model::kSynthesisDepthNames)), true, "model.synthesis_depth",
        [](S& s, const V& v) { s.train.model.synthesis = static_cast<model::SynthesisDepth>(v.index); },
@@ -169,6 +179,14 @@ std::vector<Option> make_table() {
        "use the average",
        number(0, 1, false, true), true, "train.ema_decay", [](S& s, const V& v) { s.train.ema_decay = v.number; },
        [](const S& s) { return num(s.train.ema_decay); }},
+  };
+}
+
+// This command's own: eval, checkpoints, pictures, debugging (not saved with the run).
+std::vector<Option> session_rows() {
+  using S = Settings;
+  using V = Value;
+  return {
       {"--eval-weights", "ema|last", "eval/infer: the moving average (default when trained with --ema) or the last step's",
        one_of({"last", "ema"}), false, "", [](S& s, const V& v) { s.eval_weights = v.text; }, [](const S&) { return std::string(); }},
       {"--resume", "", "continue from the run's checkpoint", flag(), false, "",
@@ -205,6 +223,12 @@ std::vector<Option> make_table() {
       {"--no-progress", "", "no progress bars", flag(), false, "", [](S& s, const V&) { s.train.progress = false; },
        [](const S&) { return std::string(); }},
   };
+}
+
+std::vector<Option> make_table() {
+  std::vector<Option> t = run_rows();
+  for (auto rows : {loss_rows(), session_rows()}) t.insert(t.end(), rows.begin(), rows.end());
+  return t;
 }
 
 std::string range_text(const Check& c) {

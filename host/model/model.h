@@ -66,7 +66,7 @@ struct ModelConfig {
   // Whether the loss's gradient reaches the depth CNN through the BA layer. Off, the layer
   // reads the CNN's depth as a constant: the refined poses and depth still train the pose
   // network and the features, and the CNN learns only from the terms that use its own depth
-  // (--synthesis-depth network or both). An ablation of the unrolled LM's depth gradient.
+  // (synthesis Network or Both). An ablation of the unrolled LM's depth gradient.
   bool ba_depth_gradient = true;
   float min_depth = 0.1f, max_depth = 100.0f;
   // The depth the disparity heads start at (their bias; see decoder_config). Monodepth2's

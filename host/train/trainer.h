@@ -1,7 +1,7 @@
 #pragma once
 // The trainer: Adam over the flat parameters, epochs over the loader's snippets, validation
 // with learning-rate halving on plateaus and Monodepth2's step decay, atomic checkpoints every N steps and at the end
-// (--resume continues where it stopped), a progress bar, a JSON-lines log of every loss term,
+// (a resumed run continues where it stopped), a progress bar, a JSON-lines log of every loss term,
 // pictures (input / disparity / warped source), a profiler capture of one chosen step, and a
 // guard that stops on a non-finite loss or gradient naming the step and the first op at fault.
 #include <cstdint>
@@ -49,12 +49,12 @@ struct TrainConfig {
   float lr_step_factor = 0.1f;
   int checkpoint_every = 100;
   int picture_every = 100;   // 0: none
-  bool resume = false;
+  bool resume = false;       // continue from the run's checkpoint (an error if there is none)
   int64_t profile_step = -1; // capture a per-kernel table and a Chrome trace of this step
   bool check_every_op = false;  // debug: check every op's output for NaN/Inf (slow)
-  // Called once the run has started: after the checkpoint was accepted (resume) or the log
-  // was reset (fresh). The command line saves the run's options there, so a refused resume
-  // leaves them as they were.
+  // Called once the run has started: after the checkpoint (resume) and the training split were
+  // accepted and the log was opened. The command line saves the run's options there, so a
+  // refused run leaves them as they were.
   std::function<void()> on_started;
   uint64_t seed = 0;
   bool progress = true;
