@@ -40,8 +40,7 @@ static const char* kCommands[4][2] = {
 
 static data::GeneratedDataset dataset(const Settings& a, const model::ModelConfig& m) {
   // The generator reuses a dataset it wrote before with the same configuration.
-  const uint64_t seed = a.data_seed >= 0 ? static_cast<uint64_t>(a.data_seed) : a.train.seed;
-  return data::generate_default_dataset(a.data, seed, m.height, m.width);
+  return data::generate_default_dataset(a.data, a.data_seed.value_or(a.train.seed), m.height, m.width);
 }
 
 // CV_32FC3 RGB (any size) -> planes [3,H,W] at the model's size.

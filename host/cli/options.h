@@ -7,6 +7,7 @@
 // preset's for the model and the learning rate), which --help shows.
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -21,7 +22,7 @@ struct Settings {
   train::TrainConfig train;
   std::string run;                  // empty: runs/<preset>-ba-<mode>
   std::string data = "runs/data";
-  int64_t data_seed = -1;           // -1: the --seed
+  std::optional<uint64_t> data_seed;  // none: the --seed
   std::string out, test_split;
   std::string eval_weights;         // empty: the average if the run has one
   int64_t max_images = -1;          // -1: all
