@@ -184,7 +184,7 @@ std::vector<Option> loss_rows() {
 }
 
 // This command's own: eval, checkpoints, pictures, debugging (not saved with the run).
-std::vector<Option> session_rows() {
+std::vector<Option> command_rows() {
   using S = Settings;
   using V = Value;
   return {
@@ -228,7 +228,7 @@ std::vector<Option> session_rows() {
 
 std::vector<Option> make_table() {
   std::vector<Option> t = run_rows();
-  for (auto rows : {loss_rows(), session_rows()}) t.insert(t.end(), rows.begin(), rows.end());
+  for (auto rows : {loss_rows(), command_rows()}) t.insert(t.end(), rows.begin(), rows.end());
   return t;
 }
 
