@@ -1,11 +1,13 @@
 // The trainer's infrastructure on a tiny generated dataset: a run stopped and resumed from its
 // checkpoint ends where an uninterrupted run ends; a checkpoint of another configuration is
 // refused naming the key; a non-finite value stops the run naming the step and the op, and the
-// last good checkpoint stays.
+// last good checkpoint stays; a refused run leaves its folder as it was.
 #include <unistd.h>
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 
 #include "host/data/gen/dataset.h"
 #include "host/eval/report.h"
@@ -234,4 +236,51 @@ TEST_F(TrainTest, WeightAverageFollowsItsRecurrenceAndSurvivesResume) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("without --ema"), std::string::npos) << e.what();
   }
+}
+
+// A run that is refused (no checkpoint to resume from, a training split without one batch)
+// changes nothing in its folder: the log and what on_started would write stay as they were.
+TEST_F(TrainTest, RefusedRunLeavesTheRunFolderAsItWas) {
+  fs::remove_all(root() / "r");
+  fs::create_directories(root() / "r");
+  const std::string log = (root() / "r" / "log.jsonl").string(), before = "{\"step\":1,\"loss\":0.5}\n";
+  std::ofstream(log) << before;
+  auto log_text = [&] {
+    std::ifstream in(log);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  bool started = false;
+  auto c = config("r", 1);
+  c.on_started = [&] { started = true; };
+  c.resume = true;
+  try {
+    train::Trainer(dev, c).run();
+    FAIL() << "resumed without a checkpoint";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no checkpoint at"), std::string::npos) << e.what();
+  }
+  const std::string split = (root() / "one_line.txt").string();
+  {
+    std::ifstream in(dataset().train_split);
+    std::string first;
+    std::getline(in, first);
+    std::ofstream(split) << first << "\n";
+  }
+  c.resume = false;
+  c.data.split_file = split;
+  try {
+    train::Trainer(dev, c).run();
+    FAIL() << "trained on a split without one batch";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("not one batch"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(started);
+  EXPECT_EQ(log_text(), before);
+  // A fresh run that starts keeps the log it replaces beside it.
+  c.data.split_file = dataset().train_split;
+  train::Trainer(dev, c).run();
+  EXPECT_TRUE(started);
+  std::ifstream prev(log + ".prev");
+  EXPECT_EQ(std::string(std::istreambuf_iterator<char>(prev), {}), before);
+  fs::remove_all(root() / "r");
 }
