@@ -19,6 +19,13 @@ void Progress::update(int64_t done, const std::string& extra) {
   done_ = done;
   extra_ = extra;
   auto now = std::chrono::steady_clock::now();
+  if (!updated_) {
+    // The pace counts from the first item on: the first one also pays for warm-up (pipeline
+    // builds), which would put a long run's first ETA hours off.
+    updated_ = true;
+    first_done_ = done;
+    first_ = now;
+  }
   const int step = static_cast<int>(20 * done_ / total_);
   if (tty_ ? now - last_draw_ > std::chrono::milliseconds(100) : step != last_step_) {
     last_draw_ = now;
@@ -47,8 +54,10 @@ static std::string clock_text(double s) {
 
 void Progress::draw(bool final_line) {
   double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  const double since_first = std::chrono::duration<double>(std::chrono::steady_clock::now() - first_).count();
   double rate = el > 0 ? (done_ - start_done_) / el : 0;
-  double eta = rate > 0 ? (total_ - done_) / rate : -1;
+  if (updated_ && done_ > first_done_ && since_first > 0) rate = (done_ - first_done_) / since_first;
+  const double eta = updated_ && done_ > first_done_ && rate > 0 ? (total_ - done_) / rate : -1;
   const int width = 24;
   int fill = static_cast<int>(width * done_ / total_);
   if (fill > width) fill = width;
