@@ -2,7 +2,8 @@
 // checkpoint ends where an uninterrupted run ends; a checkpoint of another configuration is
 // refused naming the key; a non-finite value stops the run naming the step and the op, and the
 // last good checkpoint stays; no checkpoint ever holds a NaN; a corrupt or edited checkpoint is
-// refused naming the tensor or key; a failed write (a full disk) stops the run naming the file.
+// refused naming the tensor or key; a failed write (a full disk) stops the run naming the file; a
+// refused run leaves its folder as it was.
 #include <signal.h>
 #include <sys/resource.h>
 #include <unistd.h>
@@ -14,6 +15,7 @@
 #include <optional>
 
 #include <nlohmann/json.hpp>
+#include <iterator>
 
 #include "host/data/gen/dataset.h"
 #include "host/eval/report.h"
@@ -463,4 +465,51 @@ TEST_F(TrainTest, FailedWritesStopTheRunAndKeepTheLastCheckpoint) {
   train::Trainer again(dev, cl);
   EXPECT_EQ(again.run().steps, 6);
   EXPECT_EQ(logged_steps(log), 6);
+}
+
+// A run that is refused (no checkpoint to resume from, a training split without one batch)
+// changes nothing in its folder: the log and what on_started would write stay as they were.
+TEST_F(TrainTest, RefusedRunLeavesTheRunFolderAsItWas) {
+  fs::remove_all(root() / "r");
+  fs::create_directories(root() / "r");
+  const std::string log = (root() / "r" / "log.jsonl").string(), before = "{\"step\":1,\"loss\":0.5}\n";
+  std::ofstream(log) << before;
+  auto log_text = [&] {
+    std::ifstream in(log);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  bool started = false;
+  auto c = config("r", 1);
+  c.on_started = [&] { started = true; };
+  c.resume = true;
+  try {
+    train::Trainer(dev, c).run();
+    FAIL() << "resumed without a checkpoint";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no checkpoint at"), std::string::npos) << e.what();
+  }
+  const std::string split = (root() / "one_line.txt").string();
+  {
+    std::ifstream in(dataset().train_split);
+    std::string first;
+    std::getline(in, first);
+    std::ofstream(split) << first << "\n";
+  }
+  c.resume = false;
+  c.data.split_file = split;
+  try {
+    train::Trainer(dev, c).run();
+    FAIL() << "trained on a split without one batch";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("not one batch"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(started);
+  EXPECT_EQ(log_text(), before);
+  // A fresh run that starts keeps the log it replaces beside it.
+  c.data.split_file = dataset().train_split;
+  train::Trainer(dev, c).run();
+  EXPECT_TRUE(started);
+  std::ifstream prev(log + ".prev");
+  EXPECT_EQ(std::string(std::istreambuf_iterator<char>(prev), {}), before);
+  fs::remove_all(root() / "r");
 }

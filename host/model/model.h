@@ -18,18 +18,22 @@
 
 namespace vkdba::model {
 
+// Each option's names in its enum's order (the command line offers these).
 enum class BAMode { Off, On, Prior };
+inline constexpr std::array<const char*, 3> kBAModeNames = {"off", "on", "prior"};
 
 // How the depth CNN's depth is normalised before BA and view synthesis (translations then live
 // in those units): DepthMean divides depth by its per-image mean (the spec's reading);
 // DispMean divides the disparity (1 / depth) by its per-image mean (DDVO's code); None uses the
 // depth as it is (Monodepth2).
 enum class DepthNorm { DepthMean, DispMean, None };
+inline constexpr std::array<const char*, 3> kDepthNormNames = {"depth", "disp", "none"};
 const char* depth_norm_name(DepthNorm n);
 DepthNorm parse_depth_norm(const std::string& s);  // "depth" | "disp" | "none"
 // With BA, the depth of the scale-0 view synthesis: the BA-refined depth (the spec), the depth
 // CNN's own (the refined poses either way), or both, as two terms.
 enum class SynthesisDepth { Refined, Network, Both };
+inline constexpr std::array<const char*, 3> kSynthesisDepthNames = {"refined", "network", "both"};
 const char* synthesis_depth_name(SynthesisDepth s);
 SynthesisDepth parse_synthesis_depth(const std::string& s);  // "refined" | "network" | "both"
 const char* ba_mode_name(BAMode m);
@@ -62,7 +66,7 @@ struct ModelConfig {
   // Whether the loss's gradient reaches the depth CNN through the BA layer. Off, the layer
   // reads the CNN's depth as a constant: the refined poses and depth still train the pose
   // network and the features, and the CNN learns only from the terms that use its own depth
-  // (--synthesis-depth network or both). An ablation of the unrolled LM's depth gradient.
+  // (synthesis Network or Both). An ablation of the unrolled LM's depth gradient.
   bool ba_depth_gradient = true;
   float min_depth = 0.1f, max_depth = 100.0f;
   // The depth the disparity heads start at (their bias; see decoder_config). Monodepth2's

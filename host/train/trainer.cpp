@@ -238,22 +238,34 @@ static void truncate_log(const std::string& path, int64_t last_step) {
   io::write_file_atomic(path, keep);
 }
 
-// The state to start from (the checkpoint's with --resume) and the log to append to.
-io::AppendFile Trainer::start(const std::map<std::string, std::string>& config) {
-  fs::create_directories(cfg_.run_dir);
-  const std::string ckpt = checkpoint_path(), log_path = (fs::path(cfg_.run_dir) / "log.jsonl").string();
+// The state to start from: the checkpoint's when resuming (an error if there is none). Nothing
+// in the run folder changes here.
+void Trainer::load_state(const std::map<std::string, std::string>& config) {
+  const std::string ckpt = checkpoint_path();
   good_step_ = -1;
-  io::AppendFile log;
-  if (cfg_.resume && fs::exists(ckpt)) {
+  if (cfg_.resume) {
+    if (!fs::exists(ckpt)) fail("no checkpoint at ", ckpt, " to resume from");
     st_ = load_checkpoint(ckpt, params_, config);
     good_step_ = st_.step;
-    std::cerr << "resuming from " << ckpt << " at step " << st_.step << " (epoch " << st_.epoch << ", lr " << st_.lr << ")\n";
-    truncate_log(log_path, st_.step);
-    log = io::AppendFile(log_path, false);
   } else {
-    if (cfg_.resume) std::cerr << "no checkpoint at " << ckpt << ": starting from scratch\n";
     st_ = TrainState{};
     st_.lr = cfg_.lr;
+  }
+}
+
+// The run starts: a resumed log keeps the lines of the checkpoint's steps; a fresh run starts a
+// new log and keeps the one it replaces beside it (log.jsonl.prev).
+io::AppendFile Trainer::start() {
+  checked_write([&] { fs::create_directories(cfg_.run_dir); });
+  const std::string log_path = (fs::path(cfg_.run_dir) / "log.jsonl").string();
+  io::AppendFile log;
+  if (cfg_.resume) {
+    std::cerr << "resuming from " << checkpoint_path() << " at step " << st_.step << " (epoch " << st_.epoch << ", lr "
+              << st_.lr << ")\n";
+    checked_write([&] { truncate_log(log_path, st_.step); });
+    log = io::AppendFile(log_path, false);
+  } else {
+    if (fs::exists(log_path)) checked_write([&] { fs::rename(log_path, log_path + ".prev"); });
     log = io::AppendFile(log_path, true);
   }
   if (cfg_.on_started) cfg_.on_started();
@@ -289,8 +301,9 @@ void Trainer::write_profile() {
 TrainSummary Trainer::run() {
   const auto config = run_config(cfg_);
   const std::string ckpt = checkpoint_path();
-  io::AppendFile log = start(config);
-
+  // Everything that can refuse the run comes before the run folder changes: the checkpoint to
+  // resume from, then the data.
+  load_state(config);
   data::LoaderConfig lc = cfg_.data;
   lc.height = cfg_.model.height;
   lc.width = cfg_.model.width;
@@ -300,17 +313,19 @@ TrainSummary Trainer::run() {
   data::Loader loader(lc);
   if (loader.batches_per_epoch() == 0)
     fail("the training split ", lc.split_file, " has ", loader.size(), " snippets: not one batch of ", lc.batch);
+  io::AppendFile log = start();
 
   TrainSummary sum;
   const int64_t start_step = st_.step;
   const auto t0 = Clock::now();
   const double before = st_.train_seconds;
-  std::unique_ptr<Progress> bar;
   std::vector<double> step_ms;
-  auto make_bar = [&](int64_t total) {
-    if (cfg_.progress) bar = std::make_unique<Progress>("train", total);
-  };
-  if (cfg_.steps > 0) make_bar(cfg_.steps);
+  // The bar counts steps to the first limit: the epochs', --steps', or the time's (estimated
+  // from the first steps).
+  int64_t total = static_cast<int64_t>(cfg_.epochs) * static_cast<int64_t>(loader.batches_per_epoch());
+  if (cfg_.steps > 0) total = std::min(total, cfg_.steps);
+  std::unique_ptr<Progress> bar;
+  if (cfg_.progress) bar = std::make_unique<Progress>("train", total, start_step, "steps");
   auto out_of_time = [&] { return cfg_.minutes > 0 && seconds_since(t0) > cfg_.minutes * 60; };
   auto done = [&] { return (cfg_.steps > 0 && st_.step >= cfg_.steps) || out_of_time(); };
 
@@ -353,10 +368,10 @@ TrainSummary Trainer::run() {
       j["time_s"] = before + seconds_since(t0);
       checked_write([&] { log.write_line(j.dump()); });
       sum.last_loss = terms["loss"];
-      if (!bar && cfg_.progress && step_ms.size() == 3 && cfg_.minutes > 0) {
-        // Only a time limit: estimate the step count from the first steps.
+      if (bar && step_ms.size() == 3 && cfg_.minutes > 0) {
+        // A time limit: estimate its step count from the first steps.
         const double per = (step_ms[1] + step_ms[2]) / 2000.0;
-        make_bar(st_.step + static_cast<int64_t>(std::max(0.0, cfg_.minutes * 60 - seconds_since(t0)) / per));
+        bar->set_total(std::min(total, st_.step + static_cast<int64_t>(std::max(0.0, cfg_.minutes * 60 - seconds_since(t0)) / per)));
       }
       if (bar) {
         char extra[96];

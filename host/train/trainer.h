@@ -1,7 +1,7 @@
 #pragma once
 // The trainer: Adam over the flat parameters, epochs over the loader's snippets, validation
 // with learning-rate halving on plateaus and Monodepth2's step decay, atomic checkpoints every N steps and at the end
-// (--resume continues where it stopped), a progress bar, a JSON-lines log of every loss term,
+// (a resumed run continues where it stopped), a progress bar, a JSON-lines log of every loss term,
 // pictures (input / disparity / warped source), a profiler capture of one chosen step, and a
 // guard that stops on a non-finite loss or gradient naming the step and the first op at fault.
 // Every write is checked: a failed one (a full disk) stops the run naming the file and the
@@ -30,7 +30,7 @@ struct TrainConfig {
   int64_t steps = 0;         // stop after this many steps in all (0: no limit)
   double minutes = 0;        // stop after this much training time in this run (0: no limit)
   int epochs = 20;           // stop after this many epochs
-  float lr = 2e-4f;
+  float lr = 2e-4f;          // Monodepth2's; preset_train_config sets each preset's
   // The pose networks' learning rate is lr times this. The warp sees mean-normalised depth,
   // so the translation must grow from ~0.01 v at initialisation to ~0.04 (0.8 m per frame over
   // a ~20 m mean depth) by training the pose networks alone. (Measured on one batch: 10x did
@@ -52,18 +52,21 @@ struct TrainConfig {
   float lr_step_factor = 0.1f;
   int checkpoint_every = 100;
   int picture_every = 100;   // 0: none
-  bool resume = false;
+  bool resume = false;       // continue from the run's checkpoint (an error if there is none)
   int64_t profile_step = -1; // capture a per-kernel table and a Chrome trace of this step
   bool check_every_op = false;  // debug: check every op's output for NaN/Inf (slow)
-  // Called once the run has started: after the checkpoint was accepted (resume) or the log
-  // was reset (fresh). The command line saves the run's options there, so a refused resume
-  // leaves them as they were.
+  // Called once the run has started: after the checkpoint (resume) and the training split were
+  // accepted and the log was opened. The command line saves the run's options there, so a
+  // refused run leaves them as they were.
   std::function<void()> on_started;
   uint64_t seed = 0;
   bool progress = true;
   // Testing hook: called before each step's record with the step number.
   std::function<void(int64_t step, graph::ParamStore&)> before_step;
 };
+
+// A preset's model (model::preset_config) and the schedule that goes with it: its learning rate.
+TrainConfig preset_train_config(const std::string& preset);
 
 struct TrainSummary {
   int64_t steps = 0;            // total optimizer steps (including those before a resume)
@@ -103,7 +106,8 @@ class Trainer {
   template <class F>
   void checked_write(F&& write);
   std::string last_good() const;  // "the last good checkpoint is ... (step N)", for messages
-  io::AppendFile start(const std::map<std::string, std::string>& config);
+  void load_state(const std::map<std::string, std::string>& config);
+  io::AppendFile start();
   void validate_and_log(io::AppendFile& log);
   void write_profile();
   void add_measurements(TrainSummary& sum, const std::vector<double>& step_ms) const;
