@@ -24,6 +24,7 @@ using graph::NodeSpec;
 constexpr std::array<const char*, 3> kBAModes = {"off", "on", "prior"};
 constexpr std::array<const char*, 3> kSynthesisDepths = {"refined", "network", "both"};
 constexpr std::array<const char*, 3> kDepthNorms = {"depth", "disp", "none"};
+constexpr std::array<const char*, 2> kInputNorms = {"monodepth2", "imagenet"};
 
 const char* ba_mode_name(BAMode m) { return kBAModes[static_cast<size_t>(m)]; }
 BAMode parse_ba_mode(const std::string& s) { return static_cast<BAMode>(choice("--ba", s, kBAModes)); }
@@ -35,6 +36,23 @@ SynthesisDepth parse_synthesis_depth(const std::string& s) {
 
 const char* depth_norm_name(DepthNorm n) { return kDepthNorms[static_cast<size_t>(n)]; }
 DepthNorm parse_depth_norm(const std::string& s) { return static_cast<DepthNorm>(choice("--depth-norm", s, kDepthNorms)); }
+
+const char* input_norm_name(InputNorm n) { return kInputNorms[static_cast<size_t>(n)]; }
+InputNorm parse_input_norm(const std::string& s) { return static_cast<InputNorm>(choice("--input-norm", s, kInputNorms)); }
+
+ImageNorm image_norm(InputNorm n) {
+  if (n == InputNorm::ImageNet) return {{0.485f, 0.456f, 0.406f}, {0.229f, 0.224f, 0.225f}};
+  return {{kImageMean, kImageMean, kImageMean}, {kImageStd, kImageStd, kImageStd}};
+}
+
+void normalise_images(const float* src, float* dst, size_t n, size_t hw, InputNorm norm) {
+  const ImageNorm s = image_norm(norm);
+  for (size_t i = 0; i < n; ++i)
+    for (size_t c = 0; c < 3; ++c) {
+      const size_t o = (i * 3 + c) * hw;
+      for (size_t k = 0; k < hw; ++k) dst[o + k] = (src[o + k] - s.mean[c]) / s.std[c];
+    }
+}
 
 ModelConfig preset_config(const std::string& name) {
   ModelConfig c;
@@ -100,7 +118,10 @@ std::map<std::string, std::string> ModelConfig::to_metadata() const {
   m["model.width"] = std::to_string(width);
   m["model.batch"] = std::to_string(batch);
   m["model.sources"] = std::to_string(sources);
-  m["model.encoder"] = std::to_string(encoder.stem) + ";" + arr(encoder.stages);
+  // The input normalisation travels with the encoder's entry, so a checkpoint of either kind
+  // refuses the other and checkpoints from before the option still load.
+  m["model.encoder"] = std::to_string(encoder.stem) + ";" + arr(encoder.stages) +
+                       (input_norm == InputNorm::Monodepth2 ? "" : std::string(";") + input_norm_name(input_norm) + "-input");
   m["model.decoder"] = arr(decoder.ch) + (decoder.batchnorm ? ";bn" : "") + (decoder.residual_heads ? ";residual" : "");
   m["model.pose_encoder"] = std::to_string(pose_encoder.stem) + ";" + arr(pose_encoder.stages);
   m["model.pose_channels"] = std::to_string(pose_channels);
@@ -141,13 +162,12 @@ StepInputs make_step_inputs(const data::Batch& b, const ModelConfig& cfg) {
   in.pairs.resize(static_cast<size_t>(B) * S * 2 * plane);
   in.target.resize(static_cast<size_t>(B) * plane);
   in.sources.assign(S, std::vector<float>(static_cast<size_t>(B) * plane));
-  auto norm = [](float v) { return (v - kImageMean) / kImageStd; };
+  const size_t hw = static_cast<size_t>(H) * W;
   for (int bi = 0; bi < B; ++bi) {
     auto frame = [&](const std::vector<float>& v, int f) { return v.data() + (static_cast<size_t>(bi) * F + f) * plane; };
     for (int k = 0; k < nf; ++k) {
       const float* src = frame(b.images_aug, order[k]);
-      float* dst = in.frames.data() + (static_cast<size_t>(bi) * nf + k) * plane;
-      for (size_t i = 0; i < plane; ++i) dst[i] = norm(src[i]);
+      normalise_images(src, in.frames.data() + (static_cast<size_t>(bi) * nf + k) * plane, 1, hw, cfg.input_norm);
     }
     std::memcpy(in.target.data() + bi * plane, frame(b.images, mid), plane * 4);
     for (int s = 0; s < S; ++s) {
@@ -161,7 +181,8 @@ StepInputs make_step_inputs(const data::Batch& b, const ModelConfig& cfg) {
       const bool earlier = order[s + 1] < mid;
       const float* t = frame(b.images_aug, earlier ? order[s + 1] : mid);
       const float* u = frame(b.images_aug, earlier ? mid : order[s + 1]);
-      for (size_t i = 0; i < plane; ++i) dst[i] = norm(t[i]), dst[plane + i] = norm(u[i]);
+      normalise_images(t, dst, 1, hw, cfg.input_norm);
+      normalise_images(u, dst + plane, 1, hw, cfg.input_norm);
     }
   }
   in.K = b.K;
@@ -582,7 +603,7 @@ std::vector<std::vector<float>> DepthInference::run(const std::vector<std::vecto
   std::vector<float> x(plane * batch_, 0.0f);
   for (size_t i = 0; i < images.size(); ++i) {
     if (images[i].size() != plane) fail("depth inference: image ", i, " has ", images[i].size(), " values, expected ", plane);
-    for (size_t k = 0; k < plane; ++k) x[i * plane + k] = (images[i][k] - kImageMean) / kImageStd;
+    normalise_images(images[i].data(), x.data() + i * plane, 1, plane / 3, cfg_.input_norm);
   }
   exec_->tensor(in_).upload(x);
   Recorder rec(dev_);
@@ -632,10 +653,8 @@ std::vector<std::array<float, 16>> PoseInference::run(
   for (size_t i = 0; i < pairs.size(); ++i) {
     if (pairs[i].first.size() != plane || pairs[i].second.size() != plane)
       fail("pose inference: pair ", i, " images are not 3x", cfg_.height, "x", cfg_.width);
-    for (size_t k = 0; k < plane; ++k) {
-      x[2 * i * plane + k] = (pairs[i].first[k] - kImageMean) / kImageStd;
-      x[(2 * i + 1) * plane + k] = (pairs[i].second[k] - kImageMean) / kImageStd;
-    }
+    normalise_images(pairs[i].first.data(), x.data() + 2 * i * plane, 1, plane / 3, cfg_.input_norm);
+    normalise_images(pairs[i].second.data(), x.data() + (2 * i + 1) * plane, 1, plane / 3, cfg_.input_norm);
   }
   exec_->tensor(in_).upload(x);
   if (frames_.valid()) {

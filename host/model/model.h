@@ -34,6 +34,18 @@ const char* synthesis_depth_name(SynthesisDepth s);
 SynthesisDepth parse_synthesis_depth(const std::string& s);  // "refined" | "network" | "both"
 const char* ba_mode_name(BAMode m);
 BAMode parse_ba_mode(const std::string& s);  // "off" | "on" | "prior"
+// The networks' input normalisation, (x - mean_c) / std_c: Monodepth2's 0.45 / 0.225 on every
+// channel, or ImageNet's per-channel statistics, which torchvision's ResNet-18 weights were
+// trained with (host/model/pretrained.h).
+enum class InputNorm { Monodepth2, ImageNet };
+const char* input_norm_name(InputNorm n);
+InputNorm parse_input_norm(const std::string& s);  // "monodepth2" | "imagenet"
+struct ImageNorm {
+  std::array<float, 3> mean, std;
+};
+ImageNorm image_norm(InputNorm n);
+// src, dst: n images [3, H, W] (hw = H * W); dst may be src.
+void normalise_images(const float* src, float* dst, size_t n, size_t hw, InputNorm norm);
 
 // Monodepth2's choice: per-pixel minimum over sources with auto-masking of static pixels.
 inline ops::PhotometricLossOptions default_photometric() {
@@ -78,6 +90,7 @@ struct ModelConfig {
   SynthesisDepth synthesis = SynthesisDepth::Refined;
   float translation_scale = 0.01f;  // t = translation_scale * v
   DepthNorm depth_norm = DepthNorm::DepthMean;  // what BA and the warp see (see DepthNorm)
+  InputNorm input_norm = InputNorm::Monodepth2;
   int scales = 4;
   // Where the photometric term of scales 1-3 is computed: at the input size from the upsampled
   // disparity (Monodepth2), or at the scale's own size on area-downsampled images and scaled K
@@ -116,7 +129,7 @@ struct StepInputs {
 };
 // The loader's batch (frames [B, S+1, 3, H, W], the target in the middle) -> StepInputs.
 StepInputs make_step_inputs(const data::Batch& b, const ModelConfig& cfg);
-// The networks' input normalisation (Monodepth2's): (x - 0.45) / 0.225.
+// InputNorm::Monodepth2's statistics: (x - 0.45) / 0.225.
 constexpr float kImageMean = 0.45f, kImageStd = 0.225f;
 
 // A graph input for K at a coarser scale's size (h x w), filled from StepInputs::K.
