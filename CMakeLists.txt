@@ -112,3 +112,10 @@ set_tests_properties(shader_error_names_file_and_line PROPERTIES
 
 # The command line: a run folder's saved options make eval need only --run.
 add_test(NAME cli_run_options COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_run_options.sh $<TARGET_FILE:vkdba>)
+
+# The weight tools (tools/*.py: ResNet-18 conversion, Monodepth2 import and export, ONNX) against
+# PyTorch and vkdba's own inference. Debian's interpreter, which python3-torch, -torchvision and
+# -onnx belong to, even when another python3 comes first on PATH.
+find_program(VKDBA_DEBIAN_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
+add_test(NAME pretrained_tools
+         COMMAND ${VKDBA_DEBIAN_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/test_pretrained_tools.py $<TARGET_FILE:vkdba>)

@@ -325,6 +325,17 @@ def parse_config(meta, source):
             "min_depth": lo, "max_depth": hi}
 
 
+def weights_of(tensors, source, average=False):
+    """A checkpoint's parameters (without the Adam moments): the last step's, or with average
+    the moving average's ("ema.<name>", a run trained with --ema)."""
+    if average:
+        out = {k[4:]: v for k, v in tensors.items() if k.startswith("ema.")}
+        if not out:
+            raise WeightError("%s has no weight average: its run was trained without --ema" % source)
+        return out
+    return {k: v for k, v in tensors.items() if not k.startswith(("ema.", "optimizer."))}
+
+
 IMAGE_NORM = {"monodepth2": ((0.45, 0.45, 0.45), (0.225, 0.225, 0.225)),
               "imagenet": ((0.485, 0.456, 0.406), (0.229, 0.224, 0.225))}
 
@@ -446,7 +457,10 @@ def depth_state(params, cfg):
     net = depth_network(cfg)
     want = net.state_dict()
     sd = {}
-    for k in want:
+    for k, v in want.items():
+        if k.endswith("num_batches_tracked"):
+            sd[k] = v
+            continue
         if k not in params:
             raise WeightError("the checkpoint has no tensor '%s'" % k)
         sd[k] = torch.from_numpy(np.asarray(params[k], dtype=np.float32))

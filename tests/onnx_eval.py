@@ -1,0 +1,108 @@
+"""A small ONNX interpreter for the tests (no ONNX runtime is packaged for Debian 12): it runs a
+graph node by node with torch's tensor ops, for the operators the depth network's
+export uses, and fails naming any other. The graph's structure, attributes and weights are what
+is exercised, independently of the PyTorch module that was traced.
+"""
+import numpy as np
+import onnx
+import torch
+import torch.nn.functional as F
+from onnx import numpy_helper
+
+
+def _attrs(node):
+    return {a.name: onnx.helper.get_attribute_value(a) for a in node.attribute}
+
+
+def _np(t):
+    return t.numpy() if isinstance(t, torch.Tensor) else np.asarray(t)
+
+
+def _t(a):
+    return torch.from_numpy(np.array(np.asarray(a)))
+
+
+def _sym_pads(pads, name):
+    n = len(pads) // 2
+    if list(pads[:n]) != list(pads[n:]):
+        raise ValueError("%s: asymmetric pads %s are not supported here" % (name, pads))
+    return tuple(pads[:n])
+
+
+def _resize_nearest(x, sizes, a, name):
+    if a.get("coordinate_transformation_mode", b"half_pixel") != b"asymmetric" or a.get("nearest_mode") != b"floor":
+        raise ValueError("%s: only asymmetric / floor nearest resizing is supported here" % name)
+    H, W = x.shape[2:]
+    oh, ow = int(sizes[2]), int(sizes[3])
+    iy = torch.clamp(torch.floor(torch.arange(oh, dtype=torch.float64) * (H / oh)).long(), max=H - 1)
+    ix = torch.clamp(torch.floor(torch.arange(ow, dtype=torch.float64) * (W / ow)).long(), max=W - 1)
+    return x[:, :, iy][:, :, :, ix]
+
+
+def run(model, inputs):
+    """model: onnx.ModelProto; inputs: name -> numpy array. Returns name -> numpy array of the
+    graph's outputs."""
+    env = {i.name: _t(numpy_helper.to_array(i)) for i in model.graph.initializer}
+    env.update({k: _t(v) for k, v in inputs.items()})
+    env[""] = None
+    for node in model.graph.node:
+        a, x, op = _attrs(node), [env.get(i) for i in node.input], node.op_type
+        name = node.name or op
+        if op == "Constant":
+            y = _t(numpy_helper.to_array(a["value"]))
+        elif op == "Shape":
+            y = torch.tensor(list(x[0].shape), dtype=torch.int64)
+        elif op == "ConstantOfShape":
+            v = numpy_helper.to_array(a["value"]) if "value" in a else np.zeros(1, np.float32)
+            y = _t(np.full([int(s) for s in _np(x[0])], v.reshape(-1)[0], dtype=v.dtype))
+        elif op == "Concat":
+            y = torch.cat(x, a["axis"])
+        elif op == "Reshape":
+            shape = [int(s) for s in _np(x[1])]
+            shape = [x[0].shape[i] if s == 0 else s for i, s in enumerate(shape)]
+            y = x[0].reshape(shape)
+        elif op == "Slice":
+            d = _np(x[0])
+            starts, ends = _np(x[1]), _np(x[2])
+            axes = _np(x[3]) if len(x) > 3 and x[3] is not None else range(len(starts))
+            steps = _np(x[4]) if len(x) > 4 and x[4] is not None else [1] * len(starts)
+            idx = [slice(None)] * d.ndim
+            for s, e, ax, st in zip(starts, ends, axes, steps):
+                n = d.shape[ax]
+                s, e = int(s), int(e)
+                if st < 0:  # ONNX clamps like Python for negative steps, with INT_MIN meaning "past the start"
+                    e = None if e < -n else e
+                idx[int(ax)] = slice(s, e, int(st))
+            y = _t(np.ascontiguousarray(d[tuple(idx)]))
+        elif op == "Transpose":
+            y = x[0].permute(*a["perm"])
+        elif op == "Cast":
+            y = _t(_np(x[0]).astype(onnx.mapping.TENSOR_TYPE_TO_NP_TYPE[a["to"]]))
+        elif op == "Pad":
+            pads = [int(p) for p in _np(x[1])]
+            n = len(pads) // 2
+            if a.get("mode", b"constant") != b"reflect" or any(pads[:n - 2]) or any(pads[n:2 * n - 2]):
+                raise ValueError("%s: only reflection padding of the last two dims is supported here" % name)
+            y = F.pad(x[0], (pads[n - 1], pads[2 * n - 1], pads[n - 2], pads[2 * n - 2]), mode="reflect")
+        elif op == "Conv":
+            y = F.conv2d(x[0], x[1], x[2] if len(x) > 2 else None, a.get("strides", [1, 1]),
+                         _sym_pads(a.get("pads", [0, 0, 0, 0]), name), a.get("dilations", [1, 1]), a.get("group", 1))
+        elif op == "MaxPool":
+            y = F.max_pool2d(x[0], a["kernel_shape"], a.get("strides"), _sym_pads(a.get("pads", [0, 0, 0, 0]), name),
+                             ceil_mode=bool(a.get("ceil_mode", 0)))
+        elif op == "Relu":
+            y = torch.relu(x[0])
+        elif op == "Elu":
+            y = F.elu(x[0], a.get("alpha", 1.0))
+        elif op == "Sigmoid":
+            y = torch.sigmoid(x[0])
+        elif op in ("Add", "Sub", "Mul", "Div"):
+            y = {"Add": torch.add, "Sub": torch.sub, "Mul": torch.mul, "Div": torch.div}[op](x[0], x[1])
+        elif op == "Resize":
+            if a.get("mode", b"nearest") != b"nearest" or x[3] is None:
+                raise ValueError("%s: only nearest resizing to given sizes is supported here" % name)
+            y = _resize_nearest(x[0], _np(x[3]), a, name)
+        else:
+            raise ValueError("operator %s (node %s) is not supported by this interpreter" % (op, name))
+        env[node.output[0]] = y
+    return {o.name: _np(env[o.name]) for o in model.graph.output}
