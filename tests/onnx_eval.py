@@ -39,6 +39,31 @@ def _resize_nearest(x, sizes, a, name):
     return x[:, :, iy][:, :, :, ix]
 
 
+def _linear_weights(n_in, n_out, mode):
+    """Source indices and weights of a linear resize along one axis (half_pixel, or PyTorch's,
+    which maps a length-1 output to 0)."""
+    o = torch.arange(n_out, dtype=torch.float64)
+    x = (o + 0.5) * (n_in / n_out) - 0.5
+    if mode == b"pytorch_half_pixel" and n_out == 1:
+        x = torch.zeros(1, dtype=torch.float64)
+    x = torch.clamp(x, min=0)
+    i0 = torch.clamp(torch.floor(x).long(), max=n_in - 1)
+    i1 = torch.clamp(i0 + 1, max=n_in - 1)
+    return i0, i1, (x - i0).clamp(max=1)
+
+
+def _resize_linear(x, sizes, a, name):
+    mode = a.get("coordinate_transformation_mode", b"half_pixel")
+    if mode not in (b"half_pixel", b"pytorch_half_pixel"):
+        raise ValueError("%s: linear resizing with %s coordinates is not supported here" % (name, mode))
+    i0, i1, w = _linear_weights(x.shape[2], int(sizes[2]), mode)
+    w = w.to(x.dtype).reshape(1, 1, -1, 1)
+    x = x[:, :, i0] * (1 - w) + x[:, :, i1] * w
+    i0, i1, w = _linear_weights(x.shape[3], int(sizes[3]), mode)
+    w = w.to(x.dtype).reshape(1, 1, 1, -1)
+    return x[:, :, :, i0] * (1 - w) + x[:, :, :, i1] * w
+
+
 def run(model, inputs):
     """model: onnx.ModelProto; inputs: name -> numpy array. Returns name -> numpy array of the
     graph's outputs."""
@@ -99,9 +124,16 @@ def run(model, inputs):
         elif op in ("Add", "Sub", "Mul", "Div"):
             y = {"Add": torch.add, "Sub": torch.sub, "Mul": torch.mul, "Div": torch.div}[op](x[0], x[1])
         elif op == "Resize":
-            if a.get("mode", b"nearest") != b"nearest" or x[3] is None:
-                raise ValueError("%s: only nearest resizing to given sizes is supported here" % name)
-            y = _resize_nearest(x[0], _np(x[3]), a, name)
+            sizes = x[3] if len(x) > 3 else None
+            if sizes is None:
+                raise ValueError("%s: only resizing to given sizes is supported here" % name)
+            mode = a.get("mode", b"nearest")
+            if mode == b"nearest":
+                y = _resize_nearest(x[0], _np(sizes), a, name)
+            elif mode == b"linear":
+                y = _resize_linear(x[0], _np(sizes), a, name)
+            else:
+                raise ValueError("%s: %s resizing is not supported here" % (name, mode))
         else:
             raise ValueError("operator %s (node %s) is not supported by this interpreter" % (op, name))
         env[node.output[0]] = y

@@ -11,7 +11,7 @@
 - export_monodepth2.py: the export loads strictly into Monodepth2's networks, equals the
   imported files, and imports back to the identical checkpoint.
 - export_onnx.py: the file passes onnx.checker, and the graph run by tests/onnx_eval.py gives
-  vkdba's disparity.
+  vkdba's disparity, for the imported model and for a trained run of vkdba's own kind.
 
 usage: test_pretrained_tools.py VKDBA_BINARY   (needs python3-torch, -torchvision, -onnx)
 """
@@ -239,6 +239,39 @@ class Monodepth2RoundTrip(unittest.TestCase):
         vk_disp = (1 / self.vk_depth.astype(np.float64) - lo) / (hi - lo)
         self.assertLess(rel_error(out[0, 0], vk_disp), 1e-4)
         self.assertLess(rel_error(out[0, 0], self.disp), 1e-4)
+
+
+class OnnxOfAnyRun(unittest.TestCase):
+    """A run of vkdba's own kind (tiny preset widths, decoder batch norm, residual heads, batch-norm
+    statistics moved by training) exports too, and its ONNX graph gives vkdba's disparity."""
+
+    def test_trained_tiny_run(self):
+        import onnx
+        import onnx_eval
+        tmp = tempfile.mkdtemp()
+        try:
+            run = os.path.join(tmp, "run")
+            p = subprocess.run([VKDBA, "train", "--preset", "tiny", "--ba", "off", "--decoder-bn", "on", "--disp-heads",
+                                "residual", "--steps", "1", "--data", os.path.join(tmp, "data"), "--run", run,
+                                "--no-progress"], capture_output=True, text=True)
+            self.assertEqual(p.returncode, 0, p.stdout + p.stderr)
+            path = os.path.join(tmp, "tiny.onnx")
+            tool("export_onnx.py", run, path)
+            model = onnx.load(path)
+            onnx.checker.check_model(model)
+            pixels = np.random.default_rng(2).integers(0, 256, (40, 48, 3), dtype=np.uint8)
+            image = os.path.join(tmp, "img.png")
+            write_png(image, pixels)
+            depth = vkdba_depth(run, image, os.path.join(tmp, "out")).astype(np.float64)
+            lo, hi = 1 / 100.0, 1 / 0.1
+            want = (1 / depth - lo) / (hi - lo)
+            got = onnx_eval.run(model, {"image": (pixels.astype(np.float32) / 255).transpose(2, 0, 1)[None]})
+            self.assertGreater(want.std(), 0.01)
+            self.assertLess(rel_error(got["disparity"][0, 0], want), 1e-4)
+            p = tool("export_monodepth2.py", run, os.path.join(tmp, "md2"), expect_ok=False)
+            self.assertIn("is not Monodepth2's architecture: encoders (4, (4, 8, 8, 8))", p.stderr)
+        finally:
+            shutil.rmtree(tmp)
 
 
 if __name__ == "__main__":
