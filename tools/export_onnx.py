@@ -14,6 +14,7 @@ checked with onnx.checker. Needs python3-torch and python3-onnx.
 import argparse
 import os
 import sys
+import warnings
 
 import vkdba_weights as vw
 
@@ -28,6 +29,8 @@ def export(params, cfg, out, opset=13, batch=1):
     net.eval()
     x = torch.rand(batch, 3, cfg["height"], cfg["width"])
     tmp = out + ".tmp"
+    # The tracer's notes on the reflection pads' index arithmetic (left unfolded) are not problems.
+    warnings.filterwarnings("ignore", category=UserWarning, module="torch.onnx")
     with torch.no_grad():
         torch.onnx.export(net, (x,), tmp, opset_version=opset, input_names=["image"], output_names=["disparity"],
                           do_constant_folding=True)

@@ -32,7 +32,7 @@ PAPER_H, PAPER_W, FEATURE_CHANNELS = 192, 640, 128
 
 def read_encoder(path, in_channels):
     sd = vw.load_pth(path)
-    tensors, other = vw.to_numpy_state_dict(sd, path)
+    tensors, other = vw.to_numpy_state_dict(sd)
     for k in other:
         if k not in ("height", "width", "use_stereo"):
             raise vw.WeightError("entry '%s' in %s is neither a tensor nor one of height, width, use_stereo" % (k, path))
@@ -43,7 +43,7 @@ def read_encoder(path, in_channels):
 
 
 def read_plain(path, expected):
-    tensors, other = vw.to_numpy_state_dict(vw.load_pth(path), path)
+    tensors, other = vw.to_numpy_state_dict(vw.load_pth(path))
     for k in other:
         raise vw.WeightError("entry '%s' in %s is not a tensor" % (k, path))
     vw.check_tensors(tensors, expected, path)
@@ -52,7 +52,7 @@ def read_plain(path, expected):
 
 def pose_frames(path):
     """How many frames Monodepth2's PoseDecoder in `path` predicts for (its last conv's width / 6)."""
-    tensors, _ = vw.to_numpy_state_dict(vw.load_pth(path), path)
+    tensors, _ = vw.to_numpy_state_dict(vw.load_pth(path))
     b = tensors.get("net.3.bias")
     if b is None:
         raise vw.WeightError("tensor 'net.3.bias' missing in %s (not a Monodepth2 PoseDecoder?)" % path)

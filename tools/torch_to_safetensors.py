@@ -19,7 +19,7 @@ def convert(src, dst):
     sd = vw.load_pth(src)
     if "state_dict" in sd and isinstance(sd["state_dict"], dict):
         sd = sd["state_dict"]
-    tensors, other = vw.to_numpy_state_dict(sd, src)
+    tensors, other = vw.to_numpy_state_dict(sd)
     for k in other:
         raise vw.WeightError("entry '%s' in %s is not a tensor: not a ResNet-18 state dict" % (k, src))
     vw.check_tensors(tensors, vw.resnet18_shapes(), src, optional=vw.resnet18_extras())

@@ -147,7 +147,7 @@ def check_tensors(found, expected, source, optional=(), what="tensor"):
             raise WeightError("%s '%s' in %s has shape %s, expected %s" % (what, name, source, list(got), list(shape)))
 
 
-def to_numpy_state_dict(sd, source):
+def to_numpy_state_dict(sd):
     """A torch state dict -> name -> numpy array; non-tensor entries are returned apart."""
     import torch
     tensors, other = {}, {}
