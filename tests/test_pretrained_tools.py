@@ -155,6 +155,7 @@ class Monodepth2RoundTrip(unittest.TestCase):
         tool("import_monodepth2.py", self.model_dir, "--run", run, "--ba", "prior")
         with open(os.path.join(run, "options.txt")) as f:
             self.assertEqual(f.read(), "--preset paper\n--ba prior\n")
+        self.assertEqual(os.path.getsize(os.path.join(run, "log.jsonl")), 0)
         t, _ = vw.read_safetensors(os.path.join(run, "checkpoint.safetensors"))
         np.testing.assert_array_equal(t["ba.level2.mlp"], vw.ba_mlp_init(128, 17))
         depth = vkdba_depth(run, self.image_path, os.path.join(self.tmp, "infer_ba"))

@@ -7,8 +7,8 @@ MODEL_DIR holds what Monodepth2's trainer saves (and its released models ship): 
 ResNet-18 ResnetEncoder's state dict with its `height`, `width` and `use_stereo` entries),
 depth.pth (DepthDecoder), pose_encoder.pth (the 6-channel ResnetEncoder) and pose.pth
 (PoseDecoder; its frame-0 prediction is the one Monodepth2 uses and the one kept). RUN gets
-checkpoint.safetensors (vkdba's checkpoint at step 0, host/train/checkpoint.cpp) and
-options.txt (`--preset paper`, the model with Monodepth2's widths, and --ba), so `vkdba infer
+checkpoint.safetensors (vkdba's checkpoint at step 0, host/train/checkpoint.cpp), options.txt
+(`--preset paper`, the model with Monodepth2's widths, and --ba) and an empty log.jsonl, so `vkdba infer
 --run RUN`, `vkdba eval --run RUN` and `vkdba train --run RUN --resume` work on it.
 
 With --ba off (the default) the run is Monodepth2's model: vkdba's depth equals Monodepth2's
@@ -115,6 +115,8 @@ def write_run(run, params, ba, batch, seed, source, force=False):
         opts.append("--batch %d" % batch)
     if seed != 0:
         opts.append("--seed %d" % seed)
+    # An empty training log, as a fresh run has: eval's report reads it.
+    open(os.path.join(run, "log.jsonl"), "w").close()
     tmp = os.path.join(run, "options.txt.tmp")
     with open(tmp, "w") as f:
         f.write("\n".join(opts) + "\n")
