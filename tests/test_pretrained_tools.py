@@ -149,6 +149,8 @@ class Monodepth2RoundTrip(unittest.TestCase):
         self.assertEqual(self.vk_depth.shape, (H, W))
         self.assertGreater(self.disp.std(), 0.02)  # a map with structure, not a constant
         self.assertLess(rel_error(self.vk_depth, self.depth), 1e-4)
+        print("\n  vkdba infer vs Monodepth2's forward: depth differs by at most %.1e relative, pixel by pixel"
+              % float(np.max(np.abs(self.vk_depth - self.depth) / self.depth)), file=sys.stderr)
 
     def test_import_with_ba_loads_and_keeps_the_depth(self):
         run = os.path.join(self.tmp, "run_ba")
@@ -240,6 +242,8 @@ class Monodepth2RoundTrip(unittest.TestCase):
         vk_disp = (1 / self.vk_depth.astype(np.float64) - lo) / (hi - lo)
         self.assertLess(rel_error(out[0, 0], vk_disp), 1e-4)
         self.assertLess(rel_error(out[0, 0], self.disp), 1e-4)
+        print("\n  ONNX graph vs vkdba: disparity differs by at most %.1e" % float(np.abs(out[0, 0] - vk_disp).max()),
+              file=sys.stderr)
 
 
 class OnnxOfAnyRun(unittest.TestCase):
