@@ -28,6 +28,8 @@ refused "$VKDBA" "train --lr nan --run $T/n" "--lr takes a finite number, not 'n
 refused "$VKDBA" "train --lr -1e-3 --run $T/n" "--lr takes a number > 0, not '-1e-3'"
 refused "$VKDBA" "train --ba of --run $T/n" "--ba takes off, on or prior, not 'of'"
 refused "$VKDBA" "train --bogus 1 --run $T/n" "--bogus"
+refused "$VKDBA" "train --pretrained $T/none.safetensors --run $T/n" "--pretrained $T/none.safetensors: no such file"
+refused "$VKDBA" "train --input-norm imagenett --run $T/n" "--input-norm takes monodepth2 or imagenet, not 'imagenett'"
 [ ! -e "$T/n" ] || { echo "a refused command made its run folder"; exit 1; }
 refused "$OVERFIT" "--steps -5" "--steps takes an integer from 1 to"
 refused "$OVERFIT" "--disp-heads resid" "--disp-heads takes independent or residual, not 'resid'"

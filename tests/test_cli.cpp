@@ -99,7 +99,7 @@ TEST(CliOptions, MetadataKeysAreTheOnesTheValuesChange) {
       {"--ba-iterations", "5"}, {"--batch", "2"}, {"--max-depth", "80"}, {"--synthesis-depth", "both"},
       {"--smoothness-order", "2"}, {"--smoothness-weight", "0.01"}, {"--loss-resolution", "scale"},
       {"--init-depth", "10"}, {"--depth-norm", "none"}, {"--translation-scale", "0.02"}, {"--seed", "3"},
-      {"--disp-heads", "residual"}, {"--decoder-channels", "4,4,8,8,16"}, {"--decoder-bn", "on"}, {"--ema", "0.9"}};
+      {"--disp-heads", "residual"}, {"--decoder-channels", "4,4,8,8,16"}, {"--decoder-bn", "on"}, {"--ema", "0.9"}, {"--input-norm", "imagenet"}};
   auto metadata = [](const Settings& s) {
     auto m = s.train.model.to_metadata();
     m["train.seed"] = std::to_string(s.train.seed);

@@ -24,6 +24,7 @@
 #include "host/eval/infer_io.h"
 #include "host/eval/report.h"
 #include "host/model/model.h"
+#include "host/model/pretrained.h"
 #include "host/runtime/runtime.h"
 #include "host/train/trainer.h"
 
@@ -157,6 +158,8 @@ static void check_before_acting(const Settings& a) {
   if ((!trains || a.train.resume) && !fs::exists(checkpoint_of(a)))
     fail("--run ", a.run, " has no checkpoint (", checkpoint_of(a).string(), ")",
          a.train.resume ? " to resume from" : ": train it first");
+  if (trains && !a.pretrained.empty() && !fs::is_regular_file(a.pretrained, ec))
+    fail("--pretrained ", a.pretrained, ": no such file");
   // The report plots the training curves.
   if (a.command == "eval" && !fs::exists(fs::path(a.run) / "log.jsonl"))
     fail("--run ", a.run, " has no log.jsonl, which the report plots: eval needs a run trained by vkdba train");
@@ -245,6 +248,8 @@ static int run(const Settings& a, const cli::Given& given) {
     const std::string options_file = (fs::path(a.run) / "options.txt").string();
     tc.on_started = [options_file, &given] { cli::write_options_file(options_file, given); };
     trainer = std::make_unique<train::Trainer>(dev, tc);
+    // A resumed run has its own weights; a fresh one may start from ImageNet's.
+    if (!a.pretrained.empty() && !a.train.resume) model::load_pretrained_resnet18(trainer->params(), m, a.pretrained);
     if (a.command == "all" && !a.train.resume) {
       // The baseline: the pose network at initialisation; with BA also the model at
       // initialisation (the layer aligns features of the untrained encoder).

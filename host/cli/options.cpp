@@ -180,6 +180,16 @@ std::vector<Option> loss_rows() {
        "use the average",
        number(0, 1, false, true), true, "train.ema_decay", [](S& s, const V& v) { s.train.ema_decay = v.number; },
        [](const S& s) { return num(s.train.ema_decay); }},
+      {"--pretrained", "FILE",
+       "start both encoders from a torchvision ResNet-18 (safetensors; tools/torch_to_safetensors.py converts a "
+       ".pth); the input normalisation then defaults to imagenet",
+       text(), true, "", [](S& s, const V& v) { s.pretrained = v.text; }, [](const S& s) { return s.pretrained; }},
+      {"--input-norm", "monodepth2|imagenet",
+       "the images' normalisation: Monodepth2's (x - 0.45) / 0.225, or ImageNet's per-channel statistics (what "
+       "pretrained weights were trained with)",
+       one_of(names(model::kInputNormNames)), true, "model.encoder",
+       [](S& s, const V& v) { s.train.model.input_norm = static_cast<model::InputNorm>(v.index); },
+       [](const S& s) { return std::string(model::input_norm_name(s.train.model.input_norm)); }},
   };
 }
 
@@ -340,6 +350,8 @@ Settings settings_from(const Given& given, const std::string& source, bool betwe
     if (preset) check_value(*find_option("--preset"), *preset);
     Settings s = preset_settings(preset ? *preset : "cpu");
     apply(given, s);
+    // Pretrained weights were trained on ImageNet's statistics: their default normalisation.
+    if (!s.pretrained.empty() && !value_of("--input-norm")) s.train.model.input_norm = model::InputNorm::ImageNet;
     const ModelConfig& m = s.train.model;
     if (s.run.empty()) s.run = "runs/" + m.preset + "-ba-" + model::ba_mode_name(m.ba);
     if (!between_options) return s;

@@ -29,6 +29,7 @@ struct Settings {
   int depth_head = 0;
   bool post_process = false;
   std::vector<std::string> inputs;  // infer's images, folders and videos
+  std::string pretrained;           // a torchvision ResNet-18 to start both encoders from
 };
 
 // The preset's model and schedule with every other setting at its default.
