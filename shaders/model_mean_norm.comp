@@ -1,6 +1,6 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
-// Per-image mean normalisation of a depth map (the spec's "D divided by its per-image mean"):
+// Per-image mean normalisation of a depth map (the BA layer's "D divided by its per-image mean"):
 // one workgroup per image b of n values: m_b = mean(x_b) + 1e-7, y = x / m_b, saved m_b.
 // Backward (variant bwd): gx += (gy - mean(gy * y)) / m_b.
 //! variant bwd -DBACKWARD=1

@@ -47,7 +47,7 @@ TEST(EvalDepth, ThresholdsAreStrict) {
 }
 
 TEST(EvalDepth, GargCropArithmetic) {
-  cv::Rect r = garg_crop_rect(375, 1242);  // the spec's example: rows 153..370, cols 44..1196
+  cv::Rect r = garg_crop_rect(375, 1242);  // the protocol's example: rows 153..370, cols 44..1196
   EXPECT_EQ(r.y, 153);
   EXPECT_EQ(r.y + r.height - 1, 370);
   EXPECT_EQ(r.x, 44);

@@ -30,7 +30,7 @@ struct SplitEvalOptions {
 
 // KITTI raw root + a split list ("date/drive frame side" lines, e.g. the Eigen test split):
 // loads each image, predicts, builds the lidar ground truth of that camera (the evaluation
-// convention of the spec) and scores with the Eigen protocol.
+// convention of docs/evaluation.md) and scores with the Eigen protocol.
 DepthEvalResult evaluate_depth_split(const std::string& root, const std::string& split_file,
                                      const DepthPredictor& predict, const SplitEvalOptions& opts = {});
 

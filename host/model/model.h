@@ -23,14 +23,14 @@ enum class BAMode { Off, On, Prior };
 inline constexpr std::array<const char*, 3> kBAModeNames = {"off", "on", "prior"};
 
 // How the depth CNN's depth is normalised before BA and view synthesis (translations then live
-// in those units): DepthMean divides depth by its per-image mean (the spec's reading);
+// in those units): DepthMean divides depth by its per-image mean (the BA layer's documented reading, docs/ba-layer.md);
 // DispMean divides the disparity (1 / depth) by its per-image mean (DDVO's code); None uses the
 // depth as it is (Monodepth2).
 enum class DepthNorm { DepthMean, DispMean, None };
 inline constexpr std::array<const char*, 3> kDepthNormNames = {"depth", "disp", "none"};
 const char* depth_norm_name(DepthNorm n);
 DepthNorm parse_depth_norm(const std::string& s);  // "depth" | "disp" | "none"
-// With BA, the depth of the scale-0 view synthesis: the BA-refined depth (the spec), the depth
+// With BA, the depth of the scale-0 view synthesis: the BA-refined depth (docs/ba-layer.md), the depth
 // CNN's own (the refined poses either way), or both, as two terms.
 enum class SynthesisDepth { Refined, Network, Both };
 inline constexpr std::array<const char*, 3> kSynthesisDepthNames = {"refined", "network", "both"};
@@ -70,9 +70,9 @@ struct ModelConfig {
   EncoderConfig pose_encoder{16, {32, 64, 128, 256}};
   int pose_channels = 64;
   int feature_channels = 16;  // FPN channels: the BA layer's C
-  // BA on with the spec's depth prior at mu = 10: the per-pixel refinement otherwise fits the
+  // BA on with the layer's depth prior at mu = 10: the per-pixel refinement otherwise fits the
   // photometric loss itself and takes up the signal the depth CNN should learn from. Over full
-  // runs mu 1 and 10 beat the paper's mu 0 on every seed (docs/results.md, session 7).
+  // runs mu 1 and 10 beat the paper's mu 0 on every seed (docs/results.md, "Ablations").
   BAMode ba = BAMode::Prior;
   BAOptions ba_options;       // levels, iterations, ...; depth_prior is set by BAMode::Prior
   double prior_weight = 10;   // mu of the depth prior in BAMode::Prior
