@@ -39,9 +39,10 @@ GenerateConfig small_config(const std::string& out) {
   c.width = 192;
   c.drives = 1;
   c.frames = 45;
-  c.scene.min_stop_frames = 40;  // a stop even in this short drive ...
-  c.scene.speed_min = 6;         // ... slow enough to brake in time
-  c.scene.speed_max = 9;
+  c.scene.min_stop_frames = 40;  // a stop even in this short drive: the forced one at 1.8-2.4 s
+  c.scene.stop_interval_s = 100; // (no natural stop, which could come too late to stand) ...
+  c.scene.speed_min = 6;         // ... slow enough to brake (<= 2.7 s) and stand (>= 0.8 s) in 4.4 s
+  c.scene.speed_max = 7;
   c.test_drives = 1;
   c.test_frames = 10;
   c.test_list_per_drive = 4;
@@ -416,7 +417,14 @@ TEST(DataGenerator, DefaultDatasetIsCached) {
   const double first = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_FALSE(d.cached);
   EXPECT_EQ(d.test_drives.front(), "2011_09_26/2011_09_26_drive_0002_sync");
-  EXPECT_EQ(read_split(d.test_split).size(), 8u);
+  // 100 test frames over 5 drives, none of them a training drive.
+  const auto test = read_split(d.test_split);
+  EXPECT_EQ(test.size(), 100u);
+  EXPECT_EQ(d.test_drives.size(), 5u);
+  std::map<std::string, int> per_drive;
+  for (const auto& e : test) ++per_drive[e.folder];
+  EXPECT_EQ(per_drive.size(), 5u);
+  for (const auto& e : read_split(d.train_split)) EXPECT_EQ(per_drive.count(e.folder), 0u) << e.id();
   EXPECT_EQ(d.train_drives.size(), 2u);
   EXPECT_EQ(read_odometry_poses(d.odometry_root + "/poses/09.txt").size(), 60u);
   GeneratedDataset again = generate_default_dataset(base.string(), 0, 32, 96);

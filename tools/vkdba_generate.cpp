@@ -5,6 +5,7 @@
 //   vkdba_generate --out DIR [--seed N] [--height H] [--width W] [--drives N] [--frames N]
 //                  [--test-drives N] [--test-frames N] [--odometry-sequences 09,10] ...
 #include <CLI/CLI.hpp>
+#include <array>
 #include <cstdio>
 #include <sstream>
 
@@ -57,6 +58,15 @@ int main(int argc, char** argv) {
   app.add_option("--setback-max", s.setback_max, "largest building setback from the sidewalk (m)")->capture_default_str();
   app.add_option("--noise", s.noise_sigma, "sensor noise (standard deviation of [0,1] pixel values)")->capture_default_str();
   app.add_option("--exposure-variation", s.exposure_variation, "log-exposure wander along a drive")->capture_default_str();
+  std::string world = "varied";
+  app.add_option("--world", world,
+                 "varied: each drive its own street class, terrain and camera mount, with cross streets and "
+                 "squares; classic: one level street, the same mount")
+      ->capture_default_str();
+  bool main_dataset = false;
+  app.add_flag("--default", main_dataset,
+               "the main command's dataset (generate_default_dataset) at --seed, --height, --width and --world; "
+               "the other size and count options are ignored");
   app.footer("Example: vkdba_generate --out data_cache/kitti --seed 1 --drives 3 --frames 50\n"
              "Layout and parameters: docs/data.md");
   try {
@@ -70,6 +80,20 @@ int main(int argc, char** argv) {
   }
   c.write_lidar = !no_lidar;
   c.progress = !quiet;
+  try {
+    s.varied = vkdba::choice("--world", world, std::array{"classic", "varied"}) == 1;
+  } catch (const vkdba::Error& e) {
+    std::fprintf(stderr, "vkdba_generate: %s\n", e.what());
+    return 1;
+  }
+  if (main_dataset) {
+    vkdba::data::GenerateConfig d = vkdba::data::default_dataset_config(c.out, c.seed, c.height, c.width);
+    d.scene.varied = s.varied;
+    d.threads = c.threads;
+    d.progress = c.progress;
+    d.force = c.force;
+    c = d;
+  }
   c.odometry_sequences.clear();
   std::stringstream ss(odo);
   for (std::string item; std::getline(ss, item, ',');)

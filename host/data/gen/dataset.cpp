@@ -143,6 +143,7 @@ std::string generation_marker(const GenerateConfig& c) {
                   fmt_exact(c.lidar_azimuth_step_deg) + " noise " + fmt_exact(c.lidar_noise_m));
   kv("supersample", std::to_string(c.scene.supersample));
   kv("texture_dir", c.scene.texture_dir.empty() ? "-" : c.scene.texture_dir);
+  kv("world", c.scene.varied ? "varied" : "classic");
   return s;
 }
 
@@ -479,9 +480,11 @@ GenerateConfig default_dataset_config(const std::string& root, uint64_t seed, in
   c.width = width;
   c.drives = 2;
   c.frames = 100;  // each with a stop (frames the loader filters)
-  c.test_drives = 1;
-  c.test_frames = 80;
-  c.test_list_per_drive = 8;
+  // 100 test frames on 5 streets of their own (each drive has its own scene seed): 20 of each
+  // drive's 24 frames are listed, so the test drives cost about as much disk as one longer drive.
+  c.test_drives = 5;
+  c.test_frames = 24;
+  c.test_list_per_drive = 20;
   c.odometry_sequences = {"09"};
   c.odometry_frames = 60;
   c.cityscapes_sequences = 1;
@@ -490,7 +493,11 @@ GenerateConfig default_dataset_config(const std::string& root, uint64_t seed, in
 }
 
 GeneratedDataset generate_default_dataset(const std::string& root, uint64_t seed, int height, int width) {
-  GenerateConfig c = default_dataset_config(root, seed, height, width);
+  return generate_or_reuse(default_dataset_config(root, seed, height, width));
+}
+
+GeneratedDataset generate_or_reuse(const GenerateConfig& c) {
+  const std::string& root = c.out;
   const fs::path marker = fs::path(root) / kMarkerFile;
   if (fs::exists(marker)) {
     std::string have;

@@ -60,13 +60,16 @@ GeneratedDataset generate_dataset(const GenerateConfig& cfg);
 std::string generation_marker(const GenerateConfig& cfg);
 constexpr const char* kMarkerFile = ".vkdba_generated";
 
-// The main command's small dataset: 2 training drives of 100 frames (each with a stop), one test drive
-// (2011_09_26_drive_0002_sync, 80 frames, 8 test-list entries), odometry sequence 09 (60
-// frames) and one Cityscapes sequence, lidar over the front 120 degrees. Reused when the
-// marker of the same configuration is present.
+// The main command's small dataset, in the varied world: 2 training drives of 100 frames (each
+// with a stop), 5 test drives (0002, 0004, ..., 0010) of 24 frames with 20 test-list entries
+// each (100 test frames), odometry sequence 09 (60 frames) and one Cityscapes sequence, lidar
+// over the front 120 degrees. Reused when the marker of the same configuration is present.
 GenerateConfig default_dataset_config(const std::string& root, uint64_t seed, int height, int width);
 GeneratedDataset generate_default_dataset(const std::string& root, uint64_t seed = 0, int height = 64,
                                           int width = 192);
+// generate_dataset(cfg), unless cfg.out holds a dataset of the same configuration (its marker):
+// then that one is returned with cached = true. Replacing another configuration says so on stderr.
+GeneratedDataset generate_or_reuse(const GenerateConfig& cfg);
 
 // The paths of a dataset written with cfg (nothing is generated).
 GeneratedDataset dataset_paths(const GenerateConfig& cfg);

@@ -185,7 +185,15 @@ struct Shader {
     const float outer = static_cast<float>(S.sidewalk_outer());
     const uint32_t seed = static_cast<uint32_t>(S.seed);
     Surface out;
-    if (ad < hw) {
+    // Varied worlds: a cross street's carriageway runs through our sidewalk and the yards; its
+    // sidewalks and the squares are paved.
+    int region = ad < hw ? 0 : ad < hw + 0.16f ? 1 : ad < outer ? 2 : 3;  // road, curb, sidewalk, yard
+    if (region > 0 && !S.cross_streets.empty()) {
+      if (S.cross_street_at(p.head<2>(), false)) region = 0;
+      else if (region == 3 && S.cross_street_at(p.head<2>(), true)) region = 2;
+    }
+    if (region == 3 && S.square_at(s, d)) region = 2;
+    if (region == 0) {
       float base = 0.055f * (0.72f + 0.56f * fbm2(x, y, seed + 1, 4, 4.0f, fp));
       base *= 0.8f + 0.4f * fbm2(x, y, seed + 2, 3, 0.07f, fp);
       if (ad > lane) base *= 1.12f;  // the parking strip: older asphalt
@@ -200,11 +208,11 @@ struct Shader {
       a = a + (C3::Constant(0.62f) - a) * paint;
       out.albedo = a;
       if (reflect) *reflect = 0.22f + 0.6f * paint;
-    } else if (ad < hw + 0.16f) {
+    } else if (region == 1) {
       const float g = 0.24f * (0.8f + 0.4f * fbm2(fs, fd, seed + 4, 3, 3.0f, fp));
       out.albedo = C3(g, g, g * 1.02f);
       if (reflect) *reflect = 0.35f;
-    } else if (ad < outer) {
+    } else if (region == 2) {
       const float tile = 0.3f;
       const float grout = 1.0f - (1.0f - periodic_cover(fs, 0.0f, 0.012f, tile, fp)) *
                                      (1.0f - periodic_cover(ad, 0.0f, 0.012f, tile, fp));
@@ -230,6 +238,7 @@ struct Shader {
     double s = 0, d = 0;
     S.path.locate(p.head<2>(), s, d, &pieces);
     const double ad = std::abs(d), lane = S.params.lane_width, hw = S.road_half_width();
+    if (ad >= hw && S.cross_street_at(p.head<2>(), false)) return 0.22f;
     if (ad < hw) {
       const bool centre_paint = ad < 0.06 && std::fmod(std::fmod(s, 9.0) + 9.0, 9.0) < 3.0;
       return centre_paint || std::abs(ad - lane) < 0.07 ? 0.8f : 0.22f;
@@ -249,8 +258,8 @@ struct Shader {
     const bool along = face >= 2;  // the long faces (local +-y) run along the street
     const float len = static_cast<float>(2 * (along ? o.h.x() : o.h.y()));
     const float u = static_cast<float>((along ? local.x() : local.y()) + len / 2);
-    const float z = static_cast<float>(local.z() + o.c.z());
-    const float height = static_cast<float>(2 * o.h.z());
+    const float z = static_cast<float>(local.z() + o.c.z() - o.z0);
+    const float height = static_cast<float>(o.c.z() + o.h.z() - o.z0);
     if (o.photo >= 0 && o.photo < static_cast<int>(S.photos.size())) {
       const PhotoTexture& t = S.photos[static_cast<size_t>(o.photo)];
       const cv::Mat& l0 = t.levels[0];
@@ -322,7 +331,7 @@ struct Shader {
     out.spec = 0.35f;
     const float hx = static_cast<float>(o.h.x()), hy = static_cast<float>(o.h.y());
     const float lx = static_cast<float>(l.x()), ly = static_cast<float>(l.y());
-    const float z = static_cast<float>(l.z() + o.c.z());
+    const float z = static_cast<float>(l.z() + o.c.z() - o.z0);
     if (o.mat == Material::CarCabin) {
       bool glass = false;
       if (face == 2 || face == 3) glass = l.z() > -0.16 && std::abs(lx) < hx - 0.12f && std::abs(lx) > 0.05f;
@@ -439,7 +448,7 @@ struct Shader {
 
   // Whether the sun reaches a hit (false for surfaces facing away from it).
   bool sunlit(const Object* o, int face, const V3& local, const V3& O, const V3& D, double t) const {
-    V3 n = o ? normal_of(*o, face, local) : V3::UnitZ();
+    V3 n = o ? normal_of(*o, face, local) : S.terrain.normal((O + t * D).head<2>());
     if (n.dot(D) > 0) n = -n;
     return n.dot(S.sun_dir) > 0 && !shadowed(O + t * D + n * 0.01);
   }
@@ -448,14 +457,14 @@ struct Shader {
   // lit: the result of sunlit() when already known (-1: compute it).
   C3 shade(const Object* o, int face, const V3& local, const V3& O, const V3& D, double t, float fp, int lit = -1) const {
     const V3 p = O + t * D;
-    V3 n = o ? normal_of(*o, face, local) : V3::UnitZ();
+    V3 n = o ? normal_of(*o, face, local) : S.terrain.normal(p.head<2>());
     if (n.dot(D) > 0) n = -n;
     Surface sf = o ? surface(*o, face, local, p, fp) : ground(p, fp, nullptr);
     const double ndl = n.dot(S.sun_dir);
     float sun = 0;
     if (ndl > 0 && (lit < 0 ? !shadowed(p + n * 0.01) : lit == 1)) sun = static_cast<float>(ndl * F.sun_intensity);
     float amb = static_cast<float>(0.55 + 0.45 * n.z());
-    if (std::abs(n.z()) < 0.5) amb *= 0.65f + 0.35f * smoothstepf(0.0f, 2.5f, static_cast<float>(p.z()));
+    if (std::abs(n.z()) < 0.5) amb *= 0.65f + 0.35f * smoothstepf(0.0f, 2.5f, static_cast<float>(p.z() - S.terrain.height(p.head<2>())));
     const C3 ambient = (S.sky_zenith * 0.6f + S.sky_horizon * 0.4f) * (amb * (0.9f + 0.3f * S.cloud_cover));
     C3 c = sf.albedo.cwiseProduct(S.sun_color * sun + ambient);
     const V3 Dn = D.normalized();
@@ -557,17 +566,15 @@ struct TraceResult {
 };
 
 // (px, py): the ray's pixel position; objects whose projected bounds miss it are skipped.
-TraceResult trace(const std::vector<Object>& objs, const int* items, int n_items, const Bins& bins, float px, float py,
-                  const V3& O, const V3& D, double tmax) {
+TraceResult trace(const Terrain& terrain, const std::vector<Object>& objs, const int* items, int n_items, const Bins& bins,
+                  float px, float py, const V3& O, const V3& D, double tmax) {
   const std::vector<double>& zmin = bins.zmin;
   TraceResult r;
   r.t = tmax;
-  if (D.z() < 0) {
-    const double tg = -O.z() / D.z();
-    if (tg > 0 && tg < r.t) {
-      r.t = tg;
-      r.obj = -1;
-    }
+  double tg;
+  if (terrain.intersect(O, D, r.t, tg)) {
+    r.t = tg;
+    r.obj = -1;
   }
   double t;
   int f;
@@ -679,7 +686,7 @@ RenderOutput render_view(const Scene& S, int frame, const CameraView& v, uint64_
   auto sample = [&](const V3& D, const TraceResult& r, float fp_scale, int lit) -> C3 {
     if (r.obj == -2) return D.z() < 0 ? C3(S.sky_horizon * 1.3f) : sh.sky(D, pix_angle * fp_scale);
     const Object* o = r.obj >= 0 ? &objs[static_cast<size_t>(r.obj)] : nullptr;
-    const V3 n = o ? normal_of(*o, r.face, r.local) : V3::UnitZ();
+    const V3 n = o ? normal_of(*o, r.face, r.local) : S.terrain.normal((v.C + r.t * D).head<2>());
     const float cosi = static_cast<float>(std::max(0.15, std::abs(n.dot(D.normalized()))));
     const float fp = static_cast<float>(r.t * D.norm()) * pix_angle * fp_scale / cosi;
     return sh.shade(o, r.face, r.local, v.C, D, r.t, fp, lit);
@@ -696,7 +703,7 @@ RenderOutput render_view(const Scene& S, int frame, const CameraView& v, uint64_
       int n_items;
       tile_items(x, y, items, n_items);
       const V3 D = ray_dir(x, y);
-      const TraceResult r = trace(objs, items, n_items, bins, static_cast<float>(x), static_cast<float>(y), v.C, D, tmax);
+      const TraceResult r = trace(S.terrain, objs, items, n_items, bins, static_cast<float>(x), static_cast<float>(y), v.C, D, tmax);
       const size_t i = static_cast<size_t>(y) * W + x;
       centre[i] = r;
       dep[x] = r.obj >= -1 ? static_cast<float>(r.t) : 0.0f;
@@ -733,7 +740,7 @@ RenderOutput render_view(const Scene& S, int frame, const CameraView& v, uint64_
           for (int sx = 0; sx < ss; ++sx) {
             const double u = x + (sx + 0.5) / ss - 0.5, vv = y + (sy + 0.5) / ss - 0.5;
             const V3 D = ray_dir(u, vv);
-            acc += sample(D, trace(objs, items, n_items, bins, static_cast<float>(u), static_cast<float>(vv), v.C, D, tmax),
+            acc += sample(D, trace(S.terrain, objs, items, n_items, bins, static_cast<float>(u), static_cast<float>(vv), v.C, D, tmax),
                           1.0f / ss, -1);
           }
         acc /= static_cast<float>(ss * ss);
@@ -812,12 +819,10 @@ std::vector<float> lidar_scan(const Scene& S, int frame, const Eigen::Matrix4d& 
       b = ((b % NB) + NB) % NB;
       TraceResult r;
       r.t = lp.max_range;
-      if (D.z() < 0) {
-        const double tg = -O.z() / D.z();
-        if (tg > 0 && tg < r.t) {
-          r.t = tg;
-          r.obj = -1;
-        }
+      double tg;
+      if (S.terrain.intersect(O, D, r.t, tg)) {
+        r.t = tg;
+        r.obj = -1;
       }
       double t;
       int f;

@@ -182,6 +182,110 @@ std::vector<int> RoadPath::pieces_near(const Eigen::Vector2d& q, double r) const
   return out;
 }
 
+// ---------------------------------------------------------------- terrain
+
+namespace {
+
+// sin(x) by a Taylor polynomial after reduction to [-pi/2, pi/2] (error < 3e-12): the ray
+// marcher evaluates the ground thousands of times per image, and this is both faster than
+// libm's and the same on every library.
+inline double wave(double x) {
+  constexpr double two_pi = 2 * kPi;
+  double r = x - two_pi * std::floor(x * (1 / two_pi) + 0.5);  // [-pi, pi]
+  if (r > kPi / 2) r = kPi - r;
+  else if (r < -kPi / 2) r = -kPi - r;
+  const double r2 = r * r;
+  return r * (1 + r2 * (-1 / 6.0 + r2 * (1 / 120.0 + r2 * (-1 / 5040.0 + r2 * (1 / 362880.0 + r2 * (-1 / 39916800.0 +
+             r2 * (1 / 6227020800.0 + r2 * (-1 / 1307674368000.0))))))));
+}
+
+}  // namespace
+
+double Terrain::height(const Eigen::Vector2d& p) const {
+  if (level()) return 0;
+  double h = 0;
+  for (int i = 0; i < 3; ++i) h += amp[i] * wave(freq[i] * dir[i].dot(p) + phase[i]);
+  return h;
+}
+
+Eigen::Vector2d Terrain::gradient(const Eigen::Vector2d& p) const {
+  Eigen::Vector2d g = Eigen::Vector2d::Zero();
+  if (level()) return g;
+  for (int i = 0; i < 3; ++i) g += amp[i] * freq[i] * wave(freq[i] * dir[i].dot(p) + phase[i] + kPi / 2) * dir[i];
+  return g;
+}
+
+Eigen::Vector3d Terrain::normal(const Eigen::Vector2d& p) const {
+  if (level()) return Eigen::Vector3d::UnitZ();
+  const Eigen::Vector2d g = gradient(p);
+  return Eigen::Vector3d(-g.x(), -g.y(), 1.0).normalized();
+}
+
+bool Terrain::intersect(const Eigen::Vector3d& O, const Eigen::Vector3d& D, double tmax, double& t_out) const {
+  if (level()) {
+    if (!(D.z() < 0)) return false;
+    const double t = -O.z() / D.z();
+    if (!(t > 0 && t < tmax)) return false;
+    t_out = t;
+    return true;
+  }
+  // The height above the ground f(t) changes by at most L per unit of t, so a step of f / L
+  // cannot cross the ground (sphere tracing), and approaches it only geometrically. Twice that
+  // step, and at least 0.5% of the distance, can cross, but the ground's waves are 60 m and
+  // longer, so a crossing shows as a change of sign; regula falsi (Illinois) then pins it
+  // between the last two points.
+  const Eigen::Vector2d O2 = O.head<2>(), D2 = D.head<2>();
+  const double L = std::abs(D.z()) + max_grade * D2.norm();
+  auto f = [&](double t) { return O.z() + t * D.z() - height(O2 + t * D2); };
+  double a = 0, fa = f(0);
+  if (fa <= 0) return false;
+  double b = 0, fb = fa;
+  for (int it = 0;; ++it) {
+    if (it == 300 || (D.z() >= 0 && O.z() + a * D.z() > max_abs)) return false;  // above every hill, rising
+    b = std::min(a + std::max(2 * fa / L, 0.005 * a + 0.01), tmax);
+    fb = f(b);
+    if (fb <= 0) break;
+    if (b >= tmax) return false;
+    a = b;
+    fa = fb;
+  }
+  int kept = 0;  // Illinois: halve the value of an end kept twice in a row
+  for (int it = 0; it < 40 && b - a > 1e-7 * b; ++it) {
+    const double c = (a * fb - b * fa) / (fb - fa), fc = f(c);
+    if (fc > 0) {
+      a = c;
+      fa = fc;
+      if (kept == -1) fb *= 0.5;
+      kept = -1;
+    } else {
+      b = c;
+      fb = fc;
+      if (kept == 1) fa *= 0.5;
+      kept = 1;
+    }
+    if (fc == 0) break;
+  }
+  const double t = fb == 0 ? b : (a * fb - b * fa) / (fb - fa);
+  if (!(t > 0 && t < tmax)) return false;
+  t_out = t;
+  return true;
+}
+
+const CrossStreet* Scene::cross_street_at(const Eigen::Vector2d& p, bool with_sidewalk) const {
+  for (const CrossStreet& c : cross_streets) {
+    const Eigen::Vector2d q = p - c.p;
+    const double a = q.dot(c.dir), b = std::abs(q.dot(c.along));
+    if (a > 0 && a < c.length && b < c.half_width + (with_sidewalk ? c.sidewalk : 0.0)) return &c;
+  }
+  return nullptr;
+}
+
+const Square* Scene::square_at(double s, double d) const {
+  for (const Square& q : squares)
+    if (s >= q.s0 && s <= q.s1 && d * q.side > sidewalk_outer()) return &q;
+  return nullptr;
+}
+
 // ---------------------------------------------------------------- objects
 
 void Object::finish() {
@@ -198,11 +302,12 @@ void Object::finish() {
 }
 
 void car_objects(const Eigen::Vector2d& p, double heading, double length, double width, const Eigen::Vector3f& color,
-                 uint32_t seed, int id, std::vector<Object>& out) {
+                 uint32_t seed, int id, std::vector<Object>& out, double z0) {
   Object body;
   body.shape = Shape::Box;
   body.mat = Material::CarBody;
-  body.c = {p.x(), p.y(), 0.6};
+  body.c = {p.x(), p.y(), z0 + 0.6};
+  body.z0 = static_cast<float>(z0);
   body.yaw = heading;
   body.h = {length / 2, width / 2, 0.45};
   body.color = color;
@@ -212,7 +317,7 @@ void car_objects(const Eigen::Vector2d& p, double heading, double length, double
   Object cabin = body;
   cabin.mat = Material::CarCabin;
   const Eigen::Vector2d back = -0.06 * length * Eigen::Vector2d(std::cos(heading), std::sin(heading));
-  cabin.c = {p.x() + back.x(), p.y() + back.y(), 1.05 + 0.22};
+  cabin.c = {p.x() + back.x(), p.y() + back.y(), z0 + 1.05 + 0.22};
   cabin.h = {0.29 * length, 0.45 * width, 0.22};
   cabin.id = id + 1;
   cabin.finish();
@@ -228,9 +333,12 @@ struct Builder {
   const SceneParams& P;
   Scene& S;
   Rng rng;
+  Rng wr;  // the varied world's draws: a stream of their own, so the classic world keeps its bytes
   int next_id = 1;
 
-  Builder(const SceneParams& p, Scene& s, uint64_t seed) : P(p), S(s), rng(seed) {}
+  Builder(const SceneParams& p, Scene& s, uint64_t seed) : P(p), S(s), rng(seed), wr(hash_key(seed, 0x3011dull)) {}
+
+  double ground(const Eigen::Vector2d& p) const { return S.terrain.height(p); }
 
   double max_abs_curvature(double s0, double s1) const {
     double m = 0;
@@ -273,10 +381,56 @@ struct Builder {
     }
   }
 
-  Eigen::Vector3f pick(const std::vector<Eigen::Vector3f>& pal) {
-    Eigen::Vector3f c = pal[static_cast<size_t>(rng.uniform_int(0, static_cast<int64_t>(pal.size()) - 1))];
-    const float j = static_cast<float>(rng.uniform(0.85, 1.1));
+  Eigen::Vector3f pick(const std::vector<Eigen::Vector3f>& pal) { return pick(pal, rng); }
+  static Eigen::Vector3f pick(const std::vector<Eigen::Vector3f>& pal, Rng& r) {
+    Eigen::Vector3f c = pal[static_cast<size_t>(r.uniform_int(0, static_cast<int64_t>(pal.size()) - 1))];
+    const float j = static_cast<float>(r.uniform(0.85, 1.1));
     return c * j;
+  }
+
+  // A building: a box of footprint w x depth (local x along w) and `height` above the ground at
+  // its centre, reaching below the ground wherever the footprint is lower. Style draws from r.
+  Object facade_box(Rng& r, const Eigen::Vector2d& c, double yaw, double w, double depth, double height) const {
+    static const std::vector<Eigen::Vector3f> plaster = {
+        rgb(0.86, 0.82, 0.70), rgb(0.90, 0.88, 0.80), rgb(0.75, 0.74, 0.72), rgb(0.85, 0.72, 0.66),
+        rgb(0.68, 0.72, 0.76), rgb(0.93, 0.92, 0.90), rgb(0.80, 0.66, 0.42), rgb(0.62, 0.60, 0.56)};
+    static const std::vector<Eigen::Vector3f> brick = {rgb(0.55, 0.28, 0.20), rgb(0.45, 0.22, 0.18),
+                                                       rgb(0.66, 0.48, 0.32), rgb(0.50, 0.36, 0.30)};
+    const double z0 = ground(c);
+    double base = 0;
+    if (!S.terrain.level()) {
+      const Eigen::Vector2d t(std::cos(yaw), std::sin(yaw)), l(-t.y(), t.x());
+      base = z0;
+      for (int k = 0; k < 4; ++k) base = std::min(base, ground(c + t * ((k & 1) ? w / 2 : -w / 2) + l * ((k & 2) ? depth / 2 : -depth / 2)));
+      base -= 0.3;
+    }
+    const double top = z0 + height;
+    Object o;
+    o.shape = Shape::Box;
+    o.mat = Material::Facade;
+    o.c = {c.x(), c.y(), (top + base) / 2};
+    o.yaw = yaw;
+    o.h = {w / 2, depth / 2, (top - base) / 2};
+    o.z0 = static_cast<float>(z0);
+    const bool is_brick = r.chance(P.brick_prob);
+    o.style = is_brick ? 1 : 0;
+    o.color = pick(is_brick ? brick : plaster, r);
+    o.color2 = r.chance(0.6) ? rgb(0.92, 0.92, 0.90) : rgb(0.30, 0.24, 0.20);  // window frames
+    o.seed = static_cast<uint32_t>(r.next());
+    o.param[0] = static_cast<float>(r.uniform(2.9, 3.4));   // floor height
+    o.param[1] = static_cast<float>(r.uniform(2.4, 3.6));   // window spacing
+    o.param[2] = static_cast<float>(r.uniform(0.9, 1.5));   // window width
+    o.param[3] = static_cast<float>(r.uniform(1.2, 1.7));   // window height
+    if (!S.photos.empty() && r.chance(P.photo_texture_prob))
+      o.photo = static_cast<int>(r.uniform_int(0, static_cast<int64_t>(S.photos.size()) - 1));
+    return o;
+  }
+
+  // The cross street on this side whose corridor (carriageway and sidewalks) meets [s0, s1].
+  const CrossStreet* junction_in(int side, double s0, double s1) const {
+    for (const CrossStreet& c : S.cross_streets)
+      if (c.side == side && s1 > c.s - c.half_width - c.sidewalk && s0 < c.s + c.half_width + c.sidewalk) return &c;
+    return nullptr;
   }
 
   void add(Object o) {
@@ -286,42 +440,28 @@ struct Builder {
   }
 
   void buildings(int side) {
-    static const std::vector<Eigen::Vector3f> plaster = {
-        rgb(0.86, 0.82, 0.70), rgb(0.90, 0.88, 0.80), rgb(0.75, 0.74, 0.72), rgb(0.85, 0.72, 0.66),
-        rgb(0.68, 0.72, 0.76), rgb(0.93, 0.92, 0.90), rgb(0.80, 0.66, 0.42), rgb(0.62, 0.60, 0.56)};
-    static const std::vector<Eigen::Vector3f> brick = {rgb(0.55, 0.28, 0.20), rgb(0.45, 0.22, 0.18),
-                                                       rgb(0.66, 0.48, 0.32), rgb(0.50, 0.36, 0.30)};
     const double outer = S.sidewalk_outer();
     double s = S.path.begin() + 5;
     double street_setback = rng.uniform(P.setback_min, P.setback_max);
     while (s < S.path.end() - 5) {
       const double w = rng.uniform(P.building_width_min, P.building_width_max);
       if (rng.chance(0.15)) street_setback = rng.uniform(P.setback_min, P.setback_max);
-      const double setback = std::clamp(street_setback + rng.uniform(-0.6, 0.6), P.setback_min, P.setback_max);
+      double setback = std::clamp(street_setback + rng.uniform(-0.6, 0.6), P.setback_min, P.setback_max);
       const double depth = rng.uniform(P.building_depth_min, P.building_depth_max);
       const double height = rng.uniform(P.building_height_min, P.building_height_max);
+      if (P.varied) {
+        // A cross street leaves a gap: the next building starts past its far sidewalk.
+        if (const CrossStreet* j = junction_in(side, s, s + w)) {
+          s = j->s + j->half_width + j->sidewalk + wr.uniform(0.2, 1.5);
+          continue;
+        }
+        if (const Square* q = S.square_at(s + w / 2, side * (outer + 1))) setback = q->setback + wr.uniform(-1.5, 1.5);
+      }
       const double sm = s + w / 2;
       const PathPose pp = S.path.at(sm);
       const Eigen::Vector2d c = pp.p + side * (outer + setback + depth / 2) * pp.left();
       if (footprint_clear(c, pp.heading, w / 2, depth / 2, outer - 0.05)) {
-        Object o;
-        o.shape = Shape::Box;
-        o.mat = Material::Facade;
-        o.c = {c.x(), c.y(), height / 2};
-        o.yaw = pp.heading;
-        o.h = {w / 2, depth / 2, height / 2};
-        const bool is_brick = rng.chance(P.brick_prob);
-        o.style = is_brick ? 1 : 0;
-        o.color = pick(is_brick ? brick : plaster);
-        o.color2 = rng.chance(0.6) ? rgb(0.92, 0.92, 0.90) : rgb(0.30, 0.24, 0.20);  // window frames
-        o.seed = static_cast<uint32_t>(rng.next());
-        o.param[0] = static_cast<float>(rng.uniform(2.9, 3.4));   // floor height
-        o.param[1] = static_cast<float>(rng.uniform(2.4, 3.6));   // window spacing
-        o.param[2] = static_cast<float>(rng.uniform(0.9, 1.5));   // window width
-        o.param[3] = static_cast<float>(rng.uniform(1.2, 1.7));   // window height
-        if (!S.photos.empty() && rng.chance(P.photo_texture_prob))
-          o.photo = static_cast<int>(rng.uniform_int(0, static_cast<int64_t>(S.photos.size()) - 1));
-        add(o);
+        add(facade_box(rng, c, pp.heading, w, depth, height));
         // Bushes in the front yard.
         if (setback > 1.6 && rng.chance(P.bush_prob)) {
           const int n = static_cast<int>(rng.uniform_int(1, 3));
@@ -332,7 +472,7 @@ struct Builder {
             Object b;
             b.shape = Shape::Ellipsoid;
             b.mat = Material::Foliage;
-            b.c = {bp.x(), bp.y(), rz * 0.7};
+            b.c = {bp.x(), bp.y(), ground(bp) + rz * 0.7};
             b.h = {rxy, rxy, rz};
             b.color = rgb(0.22, 0.38, 0.14) * static_cast<float>(rng.uniform(0.8, 1.2));
             b.color2 = rgb(0.10, 0.20, 0.07);
@@ -360,7 +500,10 @@ struct Builder {
       Object t;
       t.shape = Shape::Cylinder;
       t.mat = Material::Bark;
-      t.c = {p.x(), p.y(), (trunk + 0.5 * rz) / 2};
+      if (P.varied && S.cross_street_at(p, true)) continue;
+      const double z0 = ground(p);
+      t.c = {p.x(), p.y(), z0 + (trunk + 0.5 * rz) / 2};
+      t.z0 = static_cast<float>(z0);
       t.h = {rt, rt, (trunk + 0.5 * rz) / 2};
       t.color = rgb(0.36, 0.28, 0.20);
       t.seed = static_cast<uint32_t>(rng.next());
@@ -368,7 +511,7 @@ struct Builder {
       Object c;
       c.shape = Shape::Ellipsoid;
       c.mat = Material::Foliage;
-      c.c = {p.x(), p.y(), trunk + 0.8 * rz};
+      c.c = {p.x(), p.y(), z0 + trunk + 0.8 * rz};
       c.h = {rxy, rxy, rz};
       c.color = rgb(0.25, 0.42, 0.15) * static_cast<float>(rng.uniform(0.75, 1.2));
       c.color2 = rgb(0.10, 0.22, 0.06);
@@ -383,10 +526,12 @@ struct Builder {
       double ss, dd;
       if (S.path.locate(p, ss, dd) < hw + 0.3) continue;
       const double r = rng.uniform(0.07, 0.11), height = rng.uniform(5, 8);
+      if (P.varied && S.cross_street_at(p, false)) continue;
+      const double z0 = ground(p);
       Object o;
       o.shape = Shape::Cylinder;
       o.mat = Material::Pole;
-      o.c = {p.x(), p.y(), height / 2};
+      o.c = {p.x(), p.y(), z0 + height / 2};
       o.h = {r, r, height / 2};
       o.color = rgb(0.45, 0.47, 0.48);
       o.seed = static_cast<uint32_t>(rng.next());
@@ -396,7 +541,7 @@ struct Builder {
       lamp.shape = Shape::Box;
       lamp.mat = Material::Pole;
       const Eigen::Vector2d lp = p - side * 0.7 * pp.left();
-      lamp.c = {lp.x(), lp.y(), height - 0.1};
+      lamp.c = {lp.x(), lp.y(), z0 + height - 0.1};
       lamp.yaw = pp.heading;
       lamp.h = {0.15, 0.75, 0.08};
       lamp.color = rgb(0.30, 0.31, 0.32);
@@ -408,7 +553,7 @@ struct Builder {
         sg.mat = Material::Sign;
         const double z = rng.uniform(2.0, 2.7), half = rng.uniform(0.28, 0.36);
         const Eigen::Vector2d sp = p - side * 0.0 * pp.left() - side * 0.06 * pp.tangent();
-        sg.c = {sp.x(), sp.y(), z};
+        sg.c = {sp.x(), sp.y(), z0 + z};
         sg.yaw = pp.heading;
         sg.h = {0.02, half, half};
         sg.style = static_cast<int>(rng.uniform_int(0, 2));
@@ -425,15 +570,149 @@ struct Builder {
         rgb(0.92, 0.92, 0.92), rgb(0.70, 0.71, 0.73), rgb(0.12, 0.12, 0.13), rgb(0.15, 0.20, 0.40),
         rgb(0.60, 0.10, 0.08), rgb(0.40, 0.42, 0.44), rgb(0.20, 0.30, 0.22), rgb(0.75, 0.65, 0.45)};
     const double d = side * (P.lane_width + P.parking_width / 2);
+    if (P.varied && P.parking_width < 1.9) return;  // no parking strip on this street
+    // Varied: the share of occupied slots changes every 40 m, from empty to full.
+    std::vector<double> density;
+    for (double s = S.path.begin(); P.varied && s < S.path.end() + 40; s += 40) density.push_back(wr.chance(0.2) ? 0.0 : wr.uniform(0.1, 0.95));
     for (double s = S.path.begin() + 3; s < S.path.end() - 3; s += 6.2) {
-      if (max_abs_curvature(s - 4, s + 4) > 1.0 / 50 || !rng.chance(P.parked_prob)) continue;
+      const double prob = P.varied ? density[static_cast<size_t>((s - S.path.begin()) / 40)] : P.parked_prob;
+      if (max_abs_curvature(s - 4, s + 4) > 1.0 / 50 || !rng.chance(prob)) continue;
+      if (P.varied && junction_in(side, s - 3, s + 3)) continue;
       const PathPose pp = S.path.at(s);
       const Eigen::Vector2d p = pp.p + (d + rng.uniform(-0.15, 0.15)) * pp.left();
       const double heading = pp.heading + (side > 0 ? kPi : 0) + rng.uniform(-0.03, 0.03);
       const double len = rng.uniform(3.9, 4.9), wid = rng.uniform(1.7, 1.9);
       std::vector<Object> parts;
-      car_objects(p, heading, len, wid, pick(paint), static_cast<uint32_t>(rng.next()), 0, parts);
+      car_objects(p, heading, len, wid, pick(paint), static_cast<uint32_t>(rng.next()), 0, parts, ground(p));
       for (auto& o : parts) add(o);
+    }
+  }
+
+  // ---- the varied world
+
+  // The drive's street class, terrain and camera mount, written into S before anything is built.
+  void draw_world() {
+    SceneParams& Q = S.params;
+    const double u = wr.uniform();
+    if (u < 0.3) {  // an alley: narrow, facades close, often no parking
+      Q.lane_width = wr.uniform(2.8, 3.2);
+      Q.parking_width = wr.chance(0.5) ? 0.0 : wr.uniform(1.9, 2.1);
+      Q.sidewalk_width = wr.uniform(1.4, 2.2);
+      Q.setback_min = 0;
+      Q.setback_max = 1.5;
+      Q.building_height_min = 9;
+      Q.building_height_max = 26;
+      Q.tree_prob = 0.15;
+    } else if (u < 0.7) {  // a street like the classic one, wider setbacks
+      Q.parking_width = wr.chance(0.85) ? 2.2 : 0.0;
+      Q.sidewalk_width = wr.uniform(2.5, 3.5);
+      Q.setback_min = 0;
+      Q.setback_max = 9;
+    } else {  // a boulevard: wide sidewalks, facades far back
+      Q.lane_width = wr.uniform(3.4, 3.8);
+      Q.parking_width = wr.uniform(2.2, 2.6);
+      Q.sidewalk_width = wr.uniform(3.5, 6.0);
+      Q.setback_min = 2;
+      Q.setback_max = 16;
+      Q.building_height_min = 10;
+      Q.building_height_max = 30;
+      Q.tree_prob = 0.8;
+    }
+    Q.straight_min = 20;
+    Q.straight_max = 90;
+    Q.turn_prob = wr.uniform(0.3, 0.7);
+    if (!wr.chance(Q.level_prob)) {
+      Terrain& T = S.terrain;
+      const double a = wr.uniform(0, 2 * kPi), b = a + wr.uniform(-0.6, 0.6);
+      T.dir[0] = {std::cos(a), std::sin(a)};
+      T.dir[1] = {std::cos(b), std::sin(b)};
+      T.dir[2] = {-std::sin(a), std::cos(a)};
+      const double grade[3] = {wr.uniform(0.02, 0.06), wr.uniform(0.005, 0.025), wr.uniform(0.005, 0.02)};
+      const double wavelength[3] = {wr.uniform(150, 400), wr.uniform(60, 140), wr.uniform(200, 400)};
+      const double g_sum = grade[0] + grade[1] + grade[2], k = std::min(1.0, Q.grade_max / g_sum);
+      for (int i = 0; i < 3; ++i) {
+        T.freq[i] = 2 * kPi / wavelength[i];
+        T.amp[i] = k * grade[i] / T.freq[i];
+        T.phase[i] = wr.uniform(0, 2 * kPi);
+        T.max_grade += T.amp[i] * T.freq[i];
+        T.max_abs += T.amp[i];
+      }
+    }
+    S.mount_height = 0.93 + wr.uniform(-Q.mount_height_range, Q.mount_height_range);
+    S.mount_pitch = wr.uniform(-Q.mount_pitch_deg, Q.mount_pitch_deg) * kPi / 180;
+  }
+
+  // Cross streets on straight stretches, on one side or both (a T or a crossing), and squares.
+  void junctions_and_squares() {
+    double last = -1e300;
+    const double step = 100.0 / std::max(P.cross_streets_per_100m, 1e-6);
+    for (double s = S.path.begin() + 30 + wr.uniform(0, step); s < S.path.end() - 30; s += wr.uniform(0.5, 1.5) * step) {
+      if (s - last < 35 || max_abs_curvature(s - 20, s + 20) > 0) continue;
+      last = s;
+      const PathPose pp = S.path.at(s);
+      const int sides = wr.chance(0.4) ? 2 : 1, first = wr.chance(0.5) ? 1 : -1;
+      for (int k = 0; k < sides; ++k) {
+        CrossStreet c;
+        c.s = s;
+        c.side = k == 0 ? first : -first;
+        c.p = pp.p;
+        c.dir = c.side * pp.left();
+        c.along = pp.tangent();
+        c.half_width = wr.uniform(3.0, 5.0);
+        c.sidewalk = wr.uniform(1.5, 3.0);
+        c.length = wr.uniform(60, 120);
+        S.cross_streets.push_back(c);
+      }
+    }
+    const double sq_step = 100.0 / std::max(P.squares_per_100m, 1e-6);
+    for (double s = S.path.begin() + 20 + wr.uniform(0, sq_step); s < S.path.end() - 20; s += wr.uniform(0.6, 1.4) * sq_step) {
+      Square q;
+      q.s0 = s;
+      q.s1 = s + wr.uniform(30, 70);
+      q.side = wr.chance(0.5) ? 1 : -1;
+      q.setback = wr.uniform(16, 36);
+      S.squares.push_back(q);
+      s = q.s1;
+    }
+  }
+
+  // Facades along both sides of each cross street, from our sidewalk out to its end.
+  void cross_street_buildings() {
+    const double outer = S.sidewalk_outer();
+    for (const CrossStreet& c : S.cross_streets) {
+      const double yaw = std::atan2(c.dir.y(), c.dir.x());
+      for (int cs : {-1, 1}) {
+        for (double u = outer + wr.uniform(0.5, 2.0); u < c.length;) {
+          const double w = wr.uniform(P.building_width_min, P.building_width_max);
+          const double depth = wr.uniform(P.building_depth_min, P.building_depth_max);
+          const double height = wr.uniform(P.building_height_min, P.building_height_max);
+          const double setback = wr.uniform(0, 3);
+          const Eigen::Vector2d ctr = c.p + c.dir * (u + w / 2) + c.along * (cs * (c.half_width + c.sidewalk + setback + depth / 2));
+          if (footprint_clear(ctr, yaw, w / 2, depth / 2, outer - 0.05)) add(facade_box(wr, ctr, yaw, w, depth, height));
+          u += w + (wr.chance(0.15) ? wr.uniform(3, 10) : wr.uniform(0, 0.4));
+        }
+      }
+    }
+  }
+
+  // Cars parked across the square in rows, at every distance from the street.
+  void square_cars() {
+    static const std::vector<Eigen::Vector3f> paint = {rgb(0.92, 0.92, 0.92), rgb(0.70, 0.71, 0.73), rgb(0.12, 0.12, 0.13),
+                                                       rgb(0.15, 0.20, 0.40), rgb(0.60, 0.10, 0.08), rgb(0.40, 0.42, 0.44)};
+    const double outer = S.sidewalk_outer();
+    for (const Square& q : S.squares) {
+      const double fill = wr.uniform(0.1, 0.6);
+      for (double off = outer + 4; off < outer + q.setback - 4; off += 6.5)
+        for (double s = q.s0 + 2; s < q.s1 - 2; s += 2.7) {
+          if (!wr.chance(fill)) continue;
+          const PathPose pp = S.path.at(s);
+          const Eigen::Vector2d p = pp.p + q.side * off * pp.left();
+          if (!footprint_clear(p, pp.heading, 1.2, 2.5, outer + 0.5) || S.cross_street_at(p, true)) continue;
+          std::vector<Object> parts;
+          car_objects(p, pp.heading + kPi / 2 + wr.uniform(-0.05, 0.05), wr.uniform(3.9, 4.9), wr.uniform(1.7, 1.9),
+                      pick(paint, wr), static_cast<uint32_t>(wr.next()), 0, parts, ground(p));
+          for (auto& o : parts) add(o);
+        }
     }
   }
 
@@ -564,9 +843,16 @@ struct Builder {
       const PathPose pp = S.path.at(f.s);
       const Eigen::Vector2d p = pp.p + d * pp.left();
       const double yaw = pp.heading + std::atan(dd);
-      const double pitch = 0.006 * (noise1(f.s / 6.0, wseed + 1) - 0.5);
-      const double roll = 0.005 * (noise1(f.s / 8.0, wseed + 2) - 0.5);
-      const double z = 0.93 + 0.012 * (noise1(f.s / 3.0, wseed + 3) - 0.5);
+      double pitch = 0.006 * (noise1(f.s / 6.0, wseed + 1) - 0.5);
+      double roll = 0.005 * (noise1(f.s / 8.0, wseed + 2) - 0.5);
+      double z = 0.93 + 0.012 * (noise1(f.s / 3.0, wseed + 3) - 0.5);
+      if (P.varied) {
+        // The car follows the ground: nose up a rising road, tilted where it falls to a side.
+        const Eigen::Vector2d g = S.terrain.gradient(p);
+        pitch += S.mount_pitch - std::atan(g.dot(Eigen::Vector2d(std::cos(yaw), std::sin(yaw))));
+        roll += std::atan(g.dot(Eigen::Vector2d(-std::sin(yaw), std::cos(yaw))));
+        z += S.mount_height - 0.93 + S.terrain.height(p);
+      }
       Eigen::Matrix3d R = (Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY()) *
                            Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitX())).toRotationMatrix();
       f.T_world_imu.setIdentity();
@@ -640,7 +926,7 @@ void Scene::movers_at(int frame, std::vector<Object>& out) const {
     if (s < path.begin() || s > path.end()) continue;
     const PathPose pp = path.at(s);
     const Eigen::Vector2d p = pp.p + m.d * pp.left();
-    car_objects(p, pp.heading + (m.dir < 0 ? kPi : 0), m.length, m.width, m.color, m.seed, m.id, out);
+    car_objects(p, pp.heading + (m.dir < 0 ? kPi : 0), m.length, m.width, m.color, m.seed, m.id, out, terrain.height(p));
   }
 }
 
@@ -703,14 +989,20 @@ Scene make_scene(const SceneParams& params, uint64_t seed, int n_frames, const s
   S.params = params;
   S.seed = seed;
   if (photos) S.photos = *photos;
-  Builder b(params, S, seed);
+  Builder b(S.params, S, seed);
+  if (params.varied) b.draw_world();
   const double duration = (n_frames - 1) / params.fps;
   const double drive_len = duration * params.speed_max;
   b.build_path(drive_len + params.max_distance * 0.7 + 60);
+  if (params.varied) b.junctions_and_squares();
   for (int side : {-1, 1}) {
     b.buildings(side);
     b.trees_and_poles(side);
     b.parked_cars(side);
+  }
+  if (params.varied) {
+    b.cross_street_buildings();
+    b.square_cars();
   }
   b.movers(drive_len, duration);
   b.drive(n_frames);

@@ -60,6 +60,49 @@ struct SceneParams {
   double max_distance = 300;                     // metres; farther is fog
   std::string texture_dir;                       // optional folder of photos used on some facades
   double photo_texture_prob = 0.5;
+  // World variation. On (the default), each drive draws its own street (an alley, a street or a
+  // boulevard: lane, parking and sidewalk widths, setbacks), terrain (level or hilly) and camera
+  // mount (height and pitch); along it come cross streets, open squares and stretches of dense
+  // or empty parking. Off: the classic street above (one cross-section, level, one mount), the
+  // same bytes as before these worlds existed. The draws come from their own random stream.
+  bool varied = true;
+  double cross_streets_per_100m = 0.5;           // junctions: gaps in the facades with a street behind
+  double squares_per_100m = 0.2;                 // open squares: one side's facades 16-36 m back
+  double level_prob = 0.25;                      // drives on level ground; the others on hills
+  double grade_max = 0.1;                        // bound of the terrain's steepest grade
+  double mount_height_range = 0.3;               // camera height varies by +- this between drives (m)
+  double mount_pitch_deg = 2.0;                  // and the vehicle's pitch by +- this
+};
+
+// Ground height z = sum of three sine waves (two along the drive's first heading, one across);
+// all zero on level ground.
+struct Terrain {
+  double amp[3] = {0, 0, 0}, freq[3] = {0, 0, 0}, phase[3] = {0, 0, 0};
+  Eigen::Vector2d dir[3] = {Eigen::Vector2d::UnitX(), Eigen::Vector2d::UnitX(), Eigen::Vector2d::UnitY()};
+  double max_grade = 0, max_abs = 0;  // bounds of |gradient| and |height|
+  bool level() const { return max_abs == 0; }
+  double height(const Eigen::Vector2d& p) const;
+  Eigen::Vector2d gradient(const Eigen::Vector2d& p) const;
+  Eigen::Vector3d normal(const Eigen::Vector2d& p) const;
+  // First t in (0, tmax) where O + t D meets the ground; false when none.
+  bool intersect(const Eigen::Vector3d& O, const Eigen::Vector3d& D, double tmax, double& t) const;
+};
+
+// A street joining ours from one side: its axis leaves our path at arc length s.
+struct CrossStreet {
+  double s = 0;
+  int side = 1;                                            // +1 left, -1 right
+  Eigen::Vector2d p = Eigen::Vector2d::Zero();             // our path's point at s
+  Eigen::Vector2d dir = Eigen::Vector2d::UnitX();          // away from our street
+  Eigen::Vector2d along = Eigen::Vector2d::UnitY();        // our path's tangent at s
+  double half_width = 4, sidewalk = 2, length = 80;
+};
+
+// A stretch [s0, s1] of one side whose facades stand far back, the space paved.
+struct Square {
+  double s0 = 0, s1 = 0;
+  int side = 1;
+  double setback = 20;
 };
 
 // ---------------------------------------------------------------- the road path
@@ -124,6 +167,7 @@ struct Object {
   int style = 0;          // material variant
   int photo = -1;         // photo texture index, or -1
   float param[4] = {0, 0, 0, 0};
+  float z0 = 0;           // ground height under it (facade and car patterns are relative to it)
   int id = 0;             // unique per object in a scene (>= 1); 0 is the ground
   // Axis-aligned bounds (world), filled by finish().
   Eigen::Vector3d lo = Eigen::Vector3d::Zero(), hi = Eigen::Vector3d::Zero();
@@ -140,9 +184,9 @@ struct Mover {
   int id = 0;  // ids id (body) and id + 1 (cabin)
 };
 
-// A car shape (body and cabin boxes) at a ground position and heading.
+// A car shape (body and cabin boxes) at a ground position and heading, on ground at height z0.
 void car_objects(const Eigen::Vector2d& p, double heading, double length, double width, const Eigen::Vector3f& color,
-                 uint32_t seed, int id, std::vector<Object>& out);
+                 uint32_t seed, int id, std::vector<Object>& out, double z0 = 0);
 
 // ---------------------------------------------------------------- the drive
 
@@ -171,6 +215,15 @@ struct Scene {
   Eigen::Vector3f sun_color, sky_zenith, sky_horizon, tint;
   float cloud_cover = 0.3f;
   std::vector<PhotoTexture> photos;
+  Terrain terrain;
+  std::vector<CrossStreet> cross_streets;
+  std::vector<Square> squares;
+  double mount_height = 0.93;  // IMU above the ground (m)
+  double mount_pitch = 0;      // the vehicle's static pitch (rad)
+  // The cross street whose carriageway (or, with sidewalk, its sidewalks too) holds p, or null.
+  const CrossStreet* cross_street_at(const Eigen::Vector2d& p, bool with_sidewalk) const;
+  // The square holding the point at arc length s and lateral offset d beyond our sidewalk, or null.
+  const Square* square_at(double s, double d) const;
   double road_half_width() const { return params.lane_width + params.parking_width; }
   double sidewalk_outer() const { return road_half_width() + params.sidewalk_width; }
 
