@@ -58,9 +58,17 @@ bool Terrain::intersect(const Eigen::Vector3d& O, const Eigen::Vector3d& D, doub
   // step, and at least 0.5% of the distance, can cross, but the ground's waves are 60 m and
   // longer, so a crossing shows as a change of sign; regula falsi (Illinois) then pins it
   // between the last two points.
-  const Eigen::Vector2d O2 = O.head<2>(), D2 = D.head<2>();
-  const double L = std::abs(D.z()) + max_grade * D2.norm();
-  auto f = [&](double t) { return O.z() + t * D.z() - height(O2 + t * D2); };
+  // Along the ray the ground is sum_i amp_i sin(w_i t + b_i), whose slope is at most
+  // sum_i amp_i |w_i|.
+  double w[3], b0[3], L = std::abs(D.z());
+  for (int i = 0; i < 3; ++i) {
+    w[i] = freq[i] * dir[i].dot(D.head<2>());
+    b0[i] = freq[i] * dir[i].dot(O.head<2>()) + phase[i];
+    L += amp[i] * std::abs(w[i]);
+  }
+  auto f = [&](double t) {
+    return O.z() + t * D.z() - (amp[0] * wave(w[0] * t + b0[0]) + amp[1] * wave(w[1] * t + b0[1]) + amp[2] * wave(w[2] * t + b0[2]));
+  };
   double a = 0, fa = f(0);
   if (fa <= 0) return false;
   double b = 0, fb = fa;
