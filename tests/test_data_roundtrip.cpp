@@ -259,6 +259,10 @@ TEST_F(DataRoundTrip, KnownPointsProjectWhereDrawn) {
             n[ax] = face % 2 ? -1 : 1;
             n = Eigen::Vector3d(o.cos_yaw * n.x() - o.sin_yaw * n.y(), o.sin_yaw * n.x() + o.cos_yaw * n.y(), 0);
             if (n.dot(C - w) <= 0) continue;  // a face turned away: its points are hidden by the building itself
+            // A face seen edge-on (more than 75 degrees off its normal) spans many metres per
+            // pixel, and its neighbouring pixels show the corner's other face (same id, another
+            // plane): the varied world's corners at cross streets and squares are in view.
+            if (n.dot(C - w) < 0.25 * (C - w).norm()) continue;
             const Eigen::Vector3d p = P2 * (T_r0_w * w.homogeneous());  // pixel * depth
             if (p.z() < 1) continue;
             const double u = p.x() / p.z(), v = p.y() / p.z();
@@ -328,7 +332,7 @@ TEST_F(DataRoundTrip, RoadIsClear) {
   int buildings = 0, cars = 0;
   for (const auto& o : scene.statics) {
     if (o.mat == gen::Material::Pole || o.mat == gen::Material::Sign) continue;  // on the curb, overhanging lamps
-    if (o.mat == gen::Material::Foliage && o.c.z() - o.h.z() > 1.8) continue;    // tree crowns overhang
+    if (o.mat == gen::Material::Foliage && o.c.z() - o.h.z() - scene.terrain.height(o.c.head<2>()) > 1.8) continue;  // crowns overhang
     // Footprint outline: a box's rotated corners and edge midpoints, a round shape's circle.
     std::vector<Eigen::Vector2d> pts;
     for (int i = 0; i < 16; ++i) {
@@ -417,13 +421,13 @@ TEST(DataGenerator, DefaultDatasetIsCached) {
   const double first = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_FALSE(d.cached);
   EXPECT_EQ(d.test_drives.front(), "2011_09_26/2011_09_26_drive_0002_sync");
-  // 100 test frames over 5 drives, none of them a training drive.
+  // 100 test frames over 10 drives, none of them a training drive.
   const auto test = read_split(d.test_split);
   EXPECT_EQ(test.size(), 100u);
-  EXPECT_EQ(d.test_drives.size(), 5u);
+  EXPECT_EQ(d.test_drives.size(), 10u);
   std::map<std::string, int> per_drive;
   for (const auto& e : test) ++per_drive[e.folder];
-  EXPECT_EQ(per_drive.size(), 5u);
+  EXPECT_EQ(per_drive.size(), 10u);
   for (const auto& e : read_split(d.train_split)) EXPECT_EQ(per_drive.count(e.folder), 0u) << e.id();
   EXPECT_EQ(d.train_drives.size(), 2u);
   EXPECT_EQ(read_odometry_poses(d.odometry_root + "/poses/09.txt").size(), 60u);

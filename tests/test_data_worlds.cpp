@@ -183,5 +183,5 @@ TEST(Worlds, TheMeanDepthMapPredictsVariedDrivesWorse) {
   };
   const double classic = score(false), varied = score(true);
   std::printf("mean depth map abs_rel: classic %.3f, varied %.3f\n", classic, varied);
-  EXPECT_GT(varied, classic * 1.3);
+  EXPECT_GT(varied, classic + 0.05);
 }

@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 
 #include "host/common/error.h"
 #include "host/data/image_io.h"
@@ -55,6 +56,17 @@ int main(int argc, char** argv) {
                 test_split.c_str(), static_cast<long long>(mean.mean.frames), eval::depth_source_name(mean.mean.source));
     std::printf("flat depth map:\n%s", eval::format_depth_table(flat).c_str());
     std::printf("mean depth map:\n%s", eval::format_depth_table(mean.result).c_str());
+    // Per test drive: where a constant does well and where it does not.
+    std::map<std::string, std::array<double, 3>> drives;  // flat sum, mean sum, count
+    for (size_t i = 0; i < test.size() && i < mean.result.per_image.size(); ++i) {
+      auto& d = drives[test[i].folder];
+      d[0] += flat.per_image[i].abs_rel;
+      d[1] += mean.result.per_image[i].abs_rel;
+      d[2] += 1;
+    }
+    std::printf("abs_rel per test drive (flat map, mean depth map):\n");
+    for (const auto& [name, d] : drives)
+      std::printf("  %s  %3.0f frames  %.3f  %.3f\n", name.c_str(), d[2], d[0] / d[2], d[1] / d[2]);
     if (!json_out.empty()) {
       nlohmann::json j = {{"flat_baseline", eval::to_json(flat)},
                           {"mean_depth_baseline", eval::to_json(mean.result)},

@@ -2,6 +2,7 @@
 
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <cstdio>
@@ -173,6 +174,20 @@ uint64_t raw_seed(const GenerateConfig& cfg, int number) {
   return hash_key(cfg.seed, 0xd417eull, static_cast<uint64_t>(number));
 }
 
+// Varied world: the i-th drive of each split (training, test) is street class i mod 3, so every
+// split holds alleys, streets and boulevards in turn rather than whatever the draws give.
+gen::SceneParams raw_params(const GenerateConfig& cfg, int number) {
+  gen::SceneParams p = cfg.scene;
+  if (!p.varied || p.street_class >= 0) return p;
+  const GeneratedDataset d = dataset_paths(cfg);
+  const std::string folder = drive_folder(cfg.date, number);
+  for (const auto* list : {&d.train_drives, &d.test_drives}) {
+    const auto it = std::find(list->begin(), list->end(), folder);
+    if (it != list->end()) p.street_class = static_cast<int>(it - list->begin()) % 3;
+  }
+  return p;
+}
+
 uint64_t odometry_seed(const GenerateConfig& cfg, const std::string& name) {
   uint64_t h = 0;
   for (char ch : name) h = h * 131 + static_cast<unsigned char>(ch);
@@ -333,7 +348,7 @@ GeneratedDataset generate_dataset(const GenerateConfig& cfg) {
     q.name = folder;
     q.number = std::stoi(folder.substr(folder.size() - 9, 4));
     q.day_start = kDayStart + 600.0 * q.number;
-    q.scene = std::make_unique<Scene>(gen::make_scene(cfg.scene, raw_seed(cfg, q.number), frames, &photos));
+    q.scene = std::make_unique<Scene>(gen::make_scene(raw_params(cfg, q.number), raw_seed(cfg, q.number), frames, &photos));
     seqs.push_back(std::move(q));
   };
   std::vector<std::string> all_drives = out.train_drives;
@@ -480,11 +495,11 @@ GenerateConfig default_dataset_config(const std::string& root, uint64_t seed, in
   c.width = width;
   c.drives = 2;
   c.frames = 100;  // each with a stop (frames the loader filters)
-  // 100 test frames on 5 streets of their own (each drive has its own scene seed): 20 of each
-  // drive's 24 frames are listed, so the test drives cost about as much disk as one longer drive.
-  c.test_drives = 5;
-  c.test_frames = 24;
-  c.test_list_per_drive = 20;
+  // 100 test frames on 10 streets of their own (each drive has its own scene seed): 10 of each
+  // drive's 14 frames are listed, so the test drives cost less than twice the old single drive.
+  c.test_drives = 10;
+  c.test_frames = 14;
+  c.test_list_per_drive = 10;
   c.odometry_sequences = {"09"};
   c.odometry_frames = 60;
   c.cityscapes_sequences = 1;
@@ -537,7 +552,7 @@ GeneratedDataset generate_or_reuse(const GenerateConfig& c) {
 
 gen::Scene raw_drive_scene(const GenerateConfig& cfg, int drive_number, int frames) {
   const auto photos = gen::load_photo_textures(cfg.scene.texture_dir);
-  return gen::make_scene(cfg.scene, raw_seed(cfg, drive_number), frames, &photos);
+  return gen::make_scene(raw_params(cfg, drive_number), raw_seed(cfg, drive_number), frames, &photos);
 }
 
 gen::Scene odometry_scene(const GenerateConfig& cfg, const std::string& name) {

@@ -337,7 +337,8 @@ struct Builder {
   void draw_world() {
     SceneParams& Q = S.params;
     const double u = wr.uniform();
-    if (u < 0.3) {  // an alley: narrow, facades close, often no parking
+    const int cls = P.street_class >= 0 ? P.street_class : u < 0.3 ? 0 : u < 0.7 ? 1 : 2;
+    if (cls == 0) {  // an alley: narrow, facades close, often no parking
       Q.lane_width = wr.uniform(2.8, 3.2);
       Q.parking_width = wr.chance(0.5) ? 0.0 : wr.uniform(1.9, 2.1);
       Q.sidewalk_width = wr.uniform(1.4, 2.2);
@@ -346,7 +347,7 @@ struct Builder {
       Q.building_height_min = 9;
       Q.building_height_max = 26;
       Q.tree_prob = 0.15;
-    } else if (u < 0.7) {  // a street like the classic one, wider setbacks
+    } else if (cls == 1) {  // a street like the classic one, wider setbacks
       Q.parking_width = wr.chance(0.85) ? 2.2 : 0.0;
       Q.sidewalk_width = wr.uniform(2.5, 3.5);
       Q.setback_min = 0;
@@ -363,6 +364,8 @@ struct Builder {
     }
     Q.straight_min = 20;
     Q.straight_max = 90;
+    Q.ahead_per_100m = wr.uniform(0.0, 1.5);  // cars ahead in our lane, from none to a queue
+    Q.oncoming_per_100m = wr.uniform(0.3, 2.0);
     Q.turn_prob = wr.uniform(0.3, 0.7);
     if (!wr.chance(Q.level_prob)) {
       Terrain& T = S.terrain;
@@ -370,8 +373,10 @@ struct Builder {
       T.dir[0] = {std::cos(a), std::sin(a)};
       T.dir[1] = {std::cos(b), std::sin(b)};
       T.dir[2] = {-std::sin(a), std::cos(a)};
-      const double grade[3] = {wr.uniform(0.02, 0.06), wr.uniform(0.005, 0.025), wr.uniform(0.005, 0.02)};
-      const double wavelength[3] = {wr.uniform(150, 400), wr.uniform(60, 140), wr.uniform(200, 400)};
+      // Long hills, shorter crests and dips (what the camera sees as the road bending up or
+      // down ahead), a slope across.
+      const double grade[3] = {wr.uniform(0.02, 0.06), wr.uniform(0.02, 0.05), wr.uniform(0.005, 0.02)};
+      const double wavelength[3] = {wr.uniform(150, 400), wr.uniform(50, 120), wr.uniform(200, 400)};
       const double g_sum = grade[0] + grade[1] + grade[2], k = std::min(1.0, Q.grade_max / g_sum);
       for (int i = 0; i < 3; ++i) {
         T.freq[i] = 2 * kPi / wavelength[i];
@@ -493,7 +498,7 @@ struct Builder {
     const int n_ah = static_cast<int>(P.ahead_per_100m * len / 100.0 + 0.5);
     used.clear();
     for (int i = 0; i < n_ah; ++i) {
-      const double s0 = rng.uniform(25, 25 + drive_len + 100);
+      const double s0 = rng.uniform(P.varied ? 10 : 25, 25 + drive_len + 100);  // faster: never caught up
       bool clash = false;
       for (double u : used) clash = clash || std::abs(u - s0) < 15;
       if (clash) continue;

@@ -66,12 +66,13 @@ struct SceneParams {
   // or empty parking. Off: the classic street above (one cross-section, level, one mount), the
   // same bytes as before these worlds existed. The draws come from their own random stream.
   bool varied = true;
-  double cross_streets_per_100m = 0.5;           // junctions: gaps in the facades with a street behind
-  double squares_per_100m = 0.2;                 // open squares: one side's facades 16-36 m back
+  int street_class = -1;                         // 0 alley, 1 street, 2 boulevard; -1: drawn (30/40/30%)
+  double cross_streets_per_100m = 1.0;           // junctions: gaps in the facades with a street behind
+  double squares_per_100m = 0.4;                 // open squares: one side's facades 16-36 m back
   double level_prob = 0.25;                      // drives on level ground; the others on hills
-  double grade_max = 0.1;                        // bound of the terrain's steepest grade
+  double grade_max = 0.12;                       // bound of the terrain's steepest grade
   double mount_height_range = 0.3;               // camera height varies by +- this between drives (m)
-  double mount_pitch_deg = 2.0;                  // and the vehicle's pitch by +- this
+  double mount_pitch_deg = 3.0;                  // and the vehicle's pitch by +- this
 };
 
 // Ground height z = sum of three sine waves (two along the drive's first heading, one across);
