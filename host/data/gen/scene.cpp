@@ -108,7 +108,9 @@ struct Builder {
   void build_path(double length_needed) {
     const double h_init = rng.uniform(0, 2 * kPi);
     S.path.start(Eigen::Vector2d(0, 0) - 80.0 * Eigen::Vector2d(std::cos(h_init), std::sin(h_init)), h_init, -80.0);
-    S.path.add(80.0 + rng.uniform(P.straight_min, P.straight_max), 0.0);
+    const double first = rng.uniform(P.straight_min, P.straight_max);
+    // Varied: the drive may start just before a bend, not always down a long straight.
+    S.path.add(80.0 + (P.varied ? wr.uniform(0, 40) : first), 0.0);
     double rel = 0;  // heading relative to the start
     while (S.path.end() < length_needed) {
       const bool sharp = rng.chance(P.turn_prob);
