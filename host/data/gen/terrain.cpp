@@ -73,7 +73,7 @@ bool Terrain::intersect(const Eigen::Vector3d& O, const Eigen::Vector3d& D, doub
   if (fa <= 0) return false;
   double b = 0, fb = fa;
   for (int it = 0;; ++it) {
-    if (it == 300 || (D.z() >= 0 && O.z() + a * D.z() > max_abs)) return false;  // above every hill, rising
+    if (it == 3000 || (D.z() >= 0 && O.z() + a * D.z() > max_abs)) return false;  // above every hill, rising
     b = std::min(a + std::max(2 * fa / L, 0.005 * a + 0.01), tmax);
     fb = f(b);
     if (fb <= 0) break;
