@@ -14,6 +14,9 @@ grep -qx -- "--ba off" "$T/r/options.txt" || { echo "options.txt lacks --ba off:
 "$VKDBA" eval --run "$T/r" --max-images 1 --post-process --no-progress > "$T/eval.log" 2>&1 || { cat "$T/eval.log"; exit 1; }
 grep -q "the run's options.*--ba off" "$T/eval.log" || { echo "eval did not read the run's options:"; cat "$T/eval.log"; exit 1; }
 grep -q "depth abs_rel.*(flip post-processing)" "$T/eval.log" || { cat "$T/eval.log"; exit 1; }
+# Beside the flat map, the training set's mean depth map, evaluated the same way.
+grep -q "training set's mean depth map: 0\.[0-9]" "$T/eval.log" || { echo "no mean-depth baseline:"; cat "$T/eval.log"; exit 1; }
+grep -q '"mean_depth_baseline"' "$T/r/eval.json" || { echo "eval.json lacks the mean-depth baseline"; exit 1; }
 grep -qx -- "--decoder-channels 4,4,8,8,16" "$T/r/options.txt" || { cat "$T/r/options.txt"; exit 1; }
 grep -q '"model.decoder": "4,4,8,8,16"' "$T/r/eval.json" || { echo "eval built another decoder:"; cat "$T/r/eval.json"; exit 1; }
 if "$VKDBA" eval --run "$T/r" --decoder-channels 4,4,8,8 --no-progress > "$T/eval3.log" 2>&1; then

@@ -20,6 +20,7 @@
 #include "host/data/gen/dataset.h"
 #include "host/data/intrinsics.h"
 #include "host/data/odometry.h"
+#include "host/eval/baselines.h"
 #include "host/eval/drivers.h"
 #include "host/eval/infer_io.h"
 #include "host/eval/report.h"
@@ -41,7 +42,9 @@ static const char* kCommands[4][2] = {
 
 static data::GeneratedDataset dataset(const Settings& a, const model::ModelConfig& m) {
   // The generator reuses a dataset it wrote before with the same configuration.
-  return data::generate_default_dataset(a.data, a.data_seed.value_or(a.train.seed), m.height, m.width);
+  data::GenerateConfig cfg = data::default_dataset_config(a.data, a.data_seed.value_or(a.train.seed), m.height, m.width);
+  cfg.scene.varied = a.world == "varied";
+  return data::generate_or_reuse(cfg);
 }
 
 // CV_32FC3 RGB (any size) -> planes [3,H,W] at the model's size.
@@ -58,7 +61,7 @@ static std::vector<float> to_planes(const cv::Mat& rgb, int H, int W) {
 }
 
 struct EvalOutcome {
-  eval::DepthEvalResult depth, flat;
+  eval::DepthEvalResult depth, flat, mean_depth;
   std::vector<eval::OdometryEvalResult> pose;
   double pose_init_ate = 0;
   double pose_network_ate = -1;  // with BA: the trained pose network alone
@@ -140,6 +143,9 @@ static EvalOutcome evaluate(Device& dev, graph::ParamStore& params, const model:
   so.progress = false;
   e.flat = eval::evaluate_depth_split(ds.root, split,
                                       [&](const cv::Mat&) { return cv::Mat(m.height, m.width, CV_32F, cv::Scalar(10.0f)); }, so);
+  // The harder one: the training frames' mean depth map, predicted for every test image. A model
+  // that only learnt the dataset's average layout scores about this.
+  e.mean_depth = eval::mean_depth_baseline(ds.root, ds.train_split, split, eval::DepthSource::Auto, so).result;
   evaluate_pose_only(dev, params, m, ds, a.train.progress, &e.pose);
   if (m.ba != model::BAMode::Off) e.pose_network_ate = evaluate_pose_only(dev, params, m, ds, false, nullptr, true);
   return e;
@@ -205,7 +211,8 @@ static int infer(Device& dev, const Settings& a, const model::ModelConfig& m, bo
 
 static void print_outcome(const EvalOutcome& e, const Settings& a, const model::ModelConfig& m, bool average,
                           double init_ate, double init_model_ate) {
-  std::printf("depth abs_rel %.4f (flat depth map: %.4f), a1 %.3f%s%s\n", e.depth.mean.abs_rel, e.flat.mean.abs_rel,
+  std::printf("depth abs_rel %.4f (flat depth map: %.4f, training set's mean depth map: %.4f), a1 %.3f%s%s\n",
+              e.depth.mean.abs_rel, e.flat.mean.abs_rel, e.mean_depth.mean.abs_rel,
               e.depth.mean.a1, a.depth_head ? (" (disparity head " + std::to_string(a.depth_head) + ")").c_str() : "",
               a.post_process ? " (flip post-processing)" : "");
   for (auto& p : e.pose)
@@ -273,6 +280,7 @@ static int run(const Settings& a, const cli::Given& given) {
   EvalOutcome e = evaluate(dev, params, m, ds, a);
   nlohmann::json ej = eval::eval_json(&e.depth, e.pose);
   ej["flat_baseline"] = eval::to_json(e.flat);
+  ej["mean_depth_baseline"] = eval::to_json(e.mean_depth);
   if (init_ate >= 0) ej["pose_init_ate"] = init_ate;
   if (init_model_ate >= 0) ej["pose_init_ate_with_ba"] = init_model_ate;
   if (e.pose_network_ate >= 0) ej["pose_network_ate"] = e.pose_network_ate;

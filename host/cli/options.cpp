@@ -157,6 +157,11 @@ std::vector<Option> loss_rows() {
       {"--frame-stride", "N", "frames between a snippet's neighbours", integer(1, 1000), true, "",
        [](S& s, const V& v) { s.train.data.frame_stride = static_cast<int>(v.integer); },
        [](const S& s) { return std::to_string(s.train.data.frame_stride); }},
+      {"--world", "varied|classic",
+       "the generated streets: varied (street classes, junctions, squares, hills, camera mounts per drive) or the "
+       "classic single street",
+       one_of({"varied", "classic"}), true, "", [](S& s, const V& v) { s.world = v.text; },
+       [](const S& s) { return s.world; }},
       {"--data-seed", "N", "seed of the generated dataset (default: --seed)", integer(0, int64_t(1) << 53), true, "",
        [](S& s, const V& v) { s.data_seed = static_cast<uint64_t>(v.integer); }, [](const S&) { return std::string(); }},
       {"--disp-heads", "KIND",

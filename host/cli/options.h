@@ -30,6 +30,7 @@ struct Settings {
   bool post_process = false;
   std::vector<std::string> inputs;  // infer's images, folders and videos
   std::string pretrained;           // a torchvision ResNet-18 to start both encoders from
+  std::string world = "varied";     // the generated dataset's streets
 };
 
 // The preset's model and schedule with every other setting at its default.
