@@ -147,6 +147,9 @@ Device::Device(const DeviceOptions& opts) {
   info_.type = type_name(p.deviceType);
   info_.is_cpu = p.deviceType == VK_PHYSICAL_DEVICE_TYPE_CPU;
   info_.vendor_id = p.vendorID;
+  info_.device_id = p.deviceID;
+  info_.driver_version = p.driverVersion;
+  std::memcpy(info_.pipeline_cache_uuid, p.pipelineCacheUUID, 16);
   info_.api_version = p.apiVersion;
   info_.subgroup_size = sg.subgroupSize;
   info_.max_storage_range = p.limits.maxStorageBufferRange;
@@ -249,12 +252,13 @@ Device::Device(const DeviceOptions& opts) {
   // Exercises the discrete-GPU path (device-local memory, staging copies) on any device.
   if (env_on("VKDBA_FORCE_STAGING")) host_visible_ = false;
 
-  pipelines_ = std::make_unique<PipelineCache>(*this);
   profiler_ = std::make_unique<Profiler>();
   profiling_ = want_profiling && info_.timestamps;
   if (opts.log)
     std::fprintf(stderr, "vkdba: device %s%s%s\n", info_.summary().c_str(), validation_ ? ", validation on" : "",
                  profiling_ ? ", profiling on" : "");
+  // Last: it may start building the pipelines an earlier run of this program used.
+  pipelines_ = std::make_unique<PipelineCache>(*this, opts.pipeline_cache, opts.log);
 }
 
 Device::~Device() {

@@ -23,11 +23,15 @@ struct DeviceOptions {
   // Timestamp every dispatch; also on when $VKDBA_PROFILE=1.
   bool profiling = false;
   bool log = true;  // print the chosen device, driver and subgroup size to stderr
+  // Pipeline cache on disk: a directory, "off", or empty for $VKDBA_PIPELINE_CACHE, then
+  // $XDG_CACHE_HOME/vkdba or ~/.cache/vkdba (host/runtime/pipeline_disk.h).
+  std::string pipeline_cache;
 };
 
 struct DeviceInfo {
   std::string name, driver, type;
-  uint32_t vendor_id = 0, subgroup_size = 0, api_version = 0;
+  uint32_t vendor_id = 0, device_id = 0, driver_version = 0, subgroup_size = 0, api_version = 0;
+  uint8_t pipeline_cache_uuid[16] = {};
   bool is_cpu = false;
   uint64_t max_storage_range = 0, max_texel_elements = 0, max_alloc = 0;
   uint64_t min_storage_align = 0, min_texel_align = 0;

@@ -1,6 +1,10 @@
 #include "host/runtime/pipeline.h"
 
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
 #include <cstring>
+#include <set>
 #include <unordered_map>
 
 #include "host/runtime/device.h"
@@ -80,20 +84,6 @@ ShaderInterface reflect_spirv(const uint32_t* w, size_t n, const std::string& na
   return out;
 }
 
-PipelineCache::PipelineCache(Device& dev) : dev_(dev) {
-  VkPipelineCacheCreateInfo ci{VK_STRUCTURE_TYPE_PIPELINE_CACHE_CREATE_INFO};
-  VK_CHECK(vkCreatePipelineCache(dev_.handle(), &ci, nullptr, &vk_cache_));
-}
-
-PipelineCache::~PipelineCache() {
-  for (auto& [k, p] : cache_) {
-    vkDestroyPipeline(dev_.handle(), p->pipeline, nullptr);
-    vkDestroyPipelineLayout(dev_.handle(), p->layout, nullptr);
-    vkDestroyDescriptorSetLayout(dev_.handle(), p->set_layout, nullptr);
-  }
-  vkDestroyPipelineCache(dev_.handle(), vk_cache_, nullptr);
-}
-
 static VkDescriptorType vk_type(BindingKind k) {
   switch (k) {
     case BindingKind::StorageBuffer: return VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
@@ -104,16 +94,64 @@ static VkDescriptorType vk_type(BindingKind k) {
   return VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
 }
 
-Pipeline& PipelineCache::get(const std::string& shader, const std::vector<uint32_t>& spec) {
-  std::lock_guard<std::mutex> lock(mutex_);
-  auto key = std::make_pair(shader, spec);
-  auto it = cache_.find(key);
-  if (it != cache_.end()) return *it->second;
+static double now_s() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
 
+PipelineCache::PipelineCache(Device& dev, const std::string& setting, bool log) : dev_(dev), log_(log) {
+  const DeviceInfo& di = dev_.info();
+  identity_.vendor_id = di.vendor_id;
+  identity_.device_id = di.device_id;
+  identity_.driver_version = di.driver_version;
+  std::memcpy(identity_.uuid, di.pipeline_cache_uuid, 16);
+  program_ = program_name();
+  stats_.path = pipeline_cache_file(identity_, setting);
+  if (!stats_.path.empty()) {
+    if (auto c = read_pipeline_cache(stats_.path, identity_, stats_.warning)) {
+      stats_.loaded = true;
+      loaded_blob_ = std::move(c->driver_blob);
+      if (auto it = c->programs.find(program_); it != c->programs.end()) listed_ = std::move(it->second);
+    } else if (!stats_.warning.empty()) {
+      std::fprintf(stderr, "%s\n", stats_.warning.c_str());
+    }
+  }
+  VkPipelineCacheCreateInfo ci{VK_STRUCTURE_TYPE_PIPELINE_CACHE_CREATE_INFO};
+  ci.initialDataSize = loaded_blob_.size();
+  ci.pInitialData = loaded_blob_.empty() ? nullptr : loaded_blob_.data();
+  // Drivers check the blob's own header and ignore data that is not theirs; should one refuse
+  // it outright, start empty rather than fail.
+  if (vkCreatePipelineCache(dev_.handle(), &ci, nullptr, &vk_cache_) != VK_SUCCESS) {
+    ci.initialDataSize = 0;
+    ci.pInitialData = nullptr;
+    VK_CHECK(vkCreatePipelineCache(dev_.handle(), &ci, nullptr, &vk_cache_));
+  }
+  stats_.listed = listed_.size();
+  if (!listed_.empty()) start_pool(listed_, 0);
+}
+
+PipelineCache::~PipelineCache() {
+  stop_pool();
+  if (std::getenv("VKDBA_PIPELINE_STATS"))  // TEMP
+    std::fprintf(stderr, "pipelines: used %zu, listed %zu, prebuilt %zu in %.2f s, hits %zu, on demand %zu in %.2f s\n",
+                 used_.size(), stats_.listed, stats_.prebuilt, stats_.prebuild_seconds, stats_.hits, stats_.on_demand,
+                 stats_.on_demand_seconds);
+  save();
+  for (auto& [k, e] : cache_) {
+    if (!e.p) continue;
+    vkDestroyPipeline(dev_.handle(), e.p->pipeline, nullptr);
+    vkDestroyPipelineLayout(dev_.handle(), e.p->layout, nullptr);
+    vkDestroyDescriptorSetLayout(dev_.handle(), e.p->set_layout, nullptr);
+  }
+  vkDestroyPipelineCache(dev_.handle(), vk_cache_, nullptr);
+}
+
+std::unique_ptr<Pipeline> PipelineCache::build(const PipelineKey& key) const {
+  const auto& [shader, spec] = key;
   const ShaderEntry& e = find_shader(shader);
   auto p = std::make_unique<Pipeline>();
   p->shader = shader;
   p->iface = reflect_spirv(e.words, e.count, shader);
+  VkDevice d = dev_.handle();
 
   std::vector<VkDescriptorSetLayoutBinding> lb;
   for (uint32_t b = 0; b < p->iface.bindings.size(); ++b)
@@ -122,36 +160,210 @@ Pipeline& PipelineCache::get(const std::string& shader, const std::vector<uint32
   dl.flags = VK_DESCRIPTOR_SET_LAYOUT_CREATE_PUSH_DESCRIPTOR_BIT_KHR;
   dl.bindingCount = static_cast<uint32_t>(lb.size());
   dl.pBindings = lb.data();
-  VK_CHECK(vkCreateDescriptorSetLayout(dev_.handle(), &dl, nullptr, &p->set_layout));
+  VK_CHECK(vkCreateDescriptorSetLayout(d, &dl, nullptr, &p->set_layout));
   VkPushConstantRange pr{VK_SHADER_STAGE_COMPUTE_BIT, 0, kPushBytes};
   VkPipelineLayoutCreateInfo pl{VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO};
   pl.setLayoutCount = 1;
   pl.pSetLayouts = &p->set_layout;
   pl.pushConstantRangeCount = 1;
   pl.pPushConstantRanges = &pr;
-  VK_CHECK(vkCreatePipelineLayout(dev_.handle(), &pl, nullptr, &p->layout));
+  VkResult r = vkCreatePipelineLayout(d, &pl, nullptr, &p->layout);
+  VkShaderModule mod = VK_NULL_HANDLE;
+  if (r == VK_SUCCESS) {
+    VkShaderModuleCreateInfo sm{VK_STRUCTURE_TYPE_SHADER_MODULE_CREATE_INFO};
+    sm.codeSize = e.count * 4;
+    sm.pCode = e.words;
+    r = vkCreateShaderModule(d, &sm, nullptr, &mod);
+  }
+  if (r == VK_SUCCESS) {
+    std::vector<VkSpecializationMapEntry> me;
+    for (uint32_t i = 0; i < spec.size(); ++i) me.push_back({i, i * 4, 4});
+    VkSpecializationInfo si{static_cast<uint32_t>(me.size()), me.data(), spec.size() * 4, spec.data()};
+    VkComputePipelineCreateInfo cp{VK_STRUCTURE_TYPE_COMPUTE_PIPELINE_CREATE_INFO};
+    cp.stage = {VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO};
+    cp.stage.stage = VK_SHADER_STAGE_COMPUTE_BIT;
+    cp.stage.module = mod;
+    cp.stage.pName = "main";
+    cp.stage.pSpecializationInfo = spec.empty() ? nullptr : &si;
+    cp.layout = p->layout;
+    r = vkCreateComputePipelines(d, vk_cache_, 1, &cp, nullptr, &p->pipeline);
+    vkDestroyShaderModule(d, mod, nullptr);
+  }
+  if (r != VK_SUCCESS) {
+    vkDestroyPipelineLayout(d, p->layout, nullptr);
+    vkDestroyDescriptorSetLayout(d, p->set_layout, nullptr);
+    fail("creating the pipeline for shader '", shader, "' failed: ", vk_result_name(r));
+  }
+  return p;
+}
 
-  VkShaderModuleCreateInfo sm{VK_STRUCTURE_TYPE_SHADER_MODULE_CREATE_INFO};
-  sm.codeSize = e.count * 4;
-  sm.pCode = e.words;
-  VkShaderModule mod;
-  VK_CHECK(vkCreateShaderModule(dev_.handle(), &sm, nullptr, &mod));
-  std::vector<VkSpecializationMapEntry> me;
-  for (uint32_t i = 0; i < spec.size(); ++i) me.push_back({i, i * 4, 4});
-  VkSpecializationInfo si{static_cast<uint32_t>(me.size()), me.data(), spec.size() * 4, spec.data()};
-  VkComputePipelineCreateInfo cp{VK_STRUCTURE_TYPE_COMPUTE_PIPELINE_CREATE_INFO};
-  cp.stage = {VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO};
-  cp.stage.stage = VK_SHADER_STAGE_COMPUTE_BIT;
-  cp.stage.module = mod;
-  cp.stage.pName = "main";
-  cp.stage.pSpecializationInfo = spec.empty() ? nullptr : &si;
-  cp.layout = p->layout;
-  VkResult r = vkCreateComputePipelines(dev_.handle(), vk_cache_, 1, &cp, nullptr, &p->pipeline);
-  vkDestroyShaderModule(dev_.handle(), mod, nullptr);
-  if (r != VK_SUCCESS) fail("creating the pipeline for shader '", shader, "' failed: ", vk_result_name(r));
-  auto& ref = *p;
-  cache_.emplace(key, std::move(p));
-  return ref;
+Pipeline& PipelineCache::get(const std::string& shader, const std::vector<uint32_t>& spec) {
+  std::unique_lock<std::mutex> lock(mutex_);
+  PipelineKey key(shader, spec);
+  Entry& e = cache_[key];  // map nodes stay put
+  if (used_set_.insert(key).second) {
+    used_.push_back(key);
+    if (used_.size() == 1 && log_ && !stats_.path.empty() && listed_.empty())
+      std::fprintf(stderr, "vkdba: no pipelines listed for %s in %s yet: building them as they are first used\n",
+                   program_.c_str(), stats_.path.c_str());
+  }
+  for (;;) {
+    if (e.state == State::Ready) {
+      if (e.prebuilt && !e.hit) {
+        e.hit = true;
+        ++stats_.hits;
+      }
+      return *e.p;
+    }
+    if (e.state != State::Building) break;
+    cv_.wait(lock);
+  }
+  // New, or listed but not started: build it here rather than wait behind the pool's queue.
+  e.state = State::Building;
+  lock.unlock();
+  const double t0 = now_s();
+  std::unique_ptr<Pipeline> p;
+  try {
+    p = build(key);
+  } catch (...) {
+    lock.lock();
+    e.state = State::New;
+    cv_.notify_all();
+    throw;
+  }
+  lock.lock();
+  stats_.on_demand_seconds += now_s() - t0;
+  ++stats_.on_demand;
+  e.p = std::move(p);
+  e.state = State::Ready;
+  cv_.notify_all();
+  return *e.p;
+}
+
+void PipelineCache::start_pool(const std::vector<PipelineKey>& keys, unsigned threads) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::set<std::string> known;
+  for (const ShaderEntry& s : shader_registry()) known.insert(s.name);
+  for (const PipelineKey& k : keys) {
+    if (!known.count(k.first)) continue;  // a shader of an older build
+    Entry& e = cache_[k];
+    if (e.state != State::New) continue;
+    e.state = State::Queued;
+    queue_.push_back(k);
+  }
+  if (queue_.size() == next_) return;
+  if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
+  threads = std::min<unsigned>(threads, static_cast<unsigned>(queue_.size() - next_));
+  pool_start_ = now_s();
+  if (log_)
+    std::fprintf(stderr, "vkdba: building %zu pipelines on %u threads (listed in %s)\n", queue_.size() - next_, threads,
+                 stats_.path.empty() ? "the request" : stats_.path.c_str());
+  stop_ = false;
+  for (unsigned i = 0; i < threads; ++i) {
+    ++active_workers_;
+    workers_.emplace_back([this] { worker(); });
+  }
+}
+
+void PipelineCache::worker() {
+  std::unique_lock<std::mutex> lock(mutex_);
+  for (;;) {
+    while (next_ < queue_.size() && cache_.at(queue_[next_]).state != State::Queued) ++next_;
+    if (stop_ || next_ >= queue_.size()) break;
+    const PipelineKey key = queue_[next_++];
+    Entry& e = cache_.at(key);
+    e.state = State::Building;
+    lock.unlock();
+    std::unique_ptr<Pipeline> p;
+    try {
+      p = build(key);
+    } catch (const std::exception&) {
+      // get() builds it again and reports the error where the pipeline is needed.
+    }
+    lock.lock();
+    if (p) {
+      e.p = std::move(p);
+      e.state = State::Ready;
+      e.prebuilt = true;
+      ++stats_.prebuilt;
+    } else {
+      e.state = State::New;
+    }
+    cv_.notify_all();
+  }
+  if (--active_workers_ == 0) {
+    stats_.prebuild_seconds = now_s() - pool_start_;
+    if (log_ && !stop_)
+      std::fprintf(stderr, "vkdba: %zu pipelines built up front in %.1f s\n", stats_.prebuilt, stats_.prebuild_seconds);
+    cv_.notify_all();
+  }
+}
+
+void PipelineCache::prebuild(const std::vector<PipelineKey>& keys, unsigned threads) {
+  start_pool(keys, threads);
+  wait_prebuilt();
+}
+
+void PipelineCache::wait_prebuilt() {
+  std::unique_lock<std::mutex> lock(mutex_);
+  cv_.wait(lock, [&] { return active_workers_ == 0; });
+  lock.unlock();
+  for (auto& w : workers_) w.join();
+  workers_.clear();
+}
+
+void PipelineCache::stop_pool() {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stop_ = true;
+  }
+  wait_prebuilt();
+}
+
+bool PipelineCache::save() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (stats_.path.empty()) return true;
+  // This program's list: what it used, in first-use order, then what it listed and did not use
+  // this time (another mode of the same program may need it again).
+  std::vector<PipelineKey> list = used_;
+  std::set<PipelineKey> seen(list.begin(), list.end());
+  for (const PipelineKey& k : listed_)
+    if (seen.insert(k).second) list.push_back(k);
+  size_t n = 0;
+  VK_CHECK(vkGetPipelineCacheData(dev_.handle(), vk_cache_, &n, nullptr));
+  std::vector<uint8_t> blob(n);
+  VK_CHECK(vkGetPipelineCacheData(dev_.handle(), vk_cache_, &n, blob.data()));
+  blob.resize(n);
+  const bool learned = seen.size() > std::set<PipelineKey>(listed_.begin(), listed_.end()).size();
+  if (stats_.loaded && !learned && blob == loaded_blob_) return true;
+  if (list.empty() && !stats_.loaded) return true;  // nothing to remember
+  // Another process may have saved since this one loaded: keep its other programs' lists.
+  std::string w;
+  CacheContents c;
+  if (auto cur = read_pipeline_cache(stats_.path, identity_, w)) c = std::move(*cur);
+  c.driver_blob = std::move(blob);
+  c.programs[program_] = std::move(list);
+  if (!write_pipeline_cache(stats_.path, identity_, c, w)) {
+    stats_.warning = w;
+    if (log_) std::fprintf(stderr, "%s\n", w.c_str());
+    return false;
+  }
+  loaded_blob_ = c.driver_blob;
+  listed_ = c.programs[program_];
+  stats_.loaded = true;
+  return true;
+}
+
+size_t PipelineCache::size() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  size_t n = 0;
+  for (auto& [k, e] : cache_) n += e.state == State::Ready;
+  return n;
+}
+
+PipelineCacheStats PipelineCache::stats() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return stats_;
 }
 
 }  // namespace vkdba
