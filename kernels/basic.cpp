@@ -9,6 +9,9 @@ static void same_size(const char* op, const Tensor& a, const Tensor& b) {
 }
 
 void fill(Recorder& rec, const Tensor& dst, float value) {
+  if (split_flat(rec.device(), dst.numel(), "fill " + dst.describe(),
+                 [&](int64_t e0, int64_t k) { fill(rec, flat_slice(dst, e0, k), value); }))
+    return;
   struct { uint32_t n; float v; } p{static_cast<uint32_t>(dst.numel()), value};
   rec.dispatch("fill", {out(dst)}, p, groups_1d(rec.device(), dst.numel(), 256), {},
                {0, 4.0 * dst.numel(), shape_text(dst.shape)});
@@ -16,6 +19,9 @@ void fill(Recorder& rec, const Tensor& dst, float value) {
 
 void copy(Recorder& rec, const Tensor& src, const Tensor& dst) {
   same_size("copy", src, dst);
+  if (split_flat(rec.device(), src.numel(), "copy " + src.describe() + " -> " + dst.describe(),
+                 [&](int64_t e0, int64_t k) { copy(rec, flat_slice(src, e0, k), flat_slice(dst, e0, k)); }))
+    return;
   const int64_t n = src.numel(), n4 = n / 4, body = 4 * n4;
   const uint64_t talign = std::max<uint64_t>(rec.device().info().min_texel_align, 16);
   int64_t done = 0;
@@ -32,6 +38,10 @@ void copy(Recorder& rec, const Tensor& src, const Tensor& dst) {
 }
 
 static void eltwise(Recorder& rec, uint32_t op, const Tensor& x, const Tensor& y, const Tensor& z, float a, float b) {
+  if (split_flat(rec.device(), z.numel(), "eltwise " + z.describe(), [&](int64_t e0, int64_t k) {
+        eltwise(rec, op, flat_slice(x, e0, k), flat_slice(y, e0, k), flat_slice(z, e0, k), a, b);
+      }))
+    return;
   struct { uint32_t n; float a, b; } p{static_cast<uint32_t>(z.numel()), a, b};
   // An in-place op binds the same range as input and output; the recorder tracks both.
   rec.dispatch("eltwise", {texel(x), texel(y), out(z)}, p, groups_1d(rec.device(), (z.numel() + 3) / 4, 256), {op},

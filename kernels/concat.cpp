@@ -11,6 +11,12 @@ void copy_channels(Recorder& rec, const Tensor& src, int src_c0, const Tensor& d
     fail("concat: channels [", src_c0, ", ", src_c0 + count, ") of ", src.describe(), " to [", dst_c0, ", ",
          dst_c0 + count, ") of ", dst.describe(), " are out of range");
   if (count == 0) return;
+  if (split_batch(rec.device(), {&src, &dst}, "concat " + src.describe() + " -> " + dst.describe(),
+                  [&](int64_t n0, int64_t n) {
+                    copy_channels(rec, batch_slice(src, n0, n), src_c0, batch_slice(dst, n0, n), dst_c0, count,
+                                  accumulate);
+                  }))
+    return;
   const int HW = int(src.dim(2) * src.dim(3));
   struct { int N, count, HW, src_C, src_c0, dst_C, dst_c0; } pc{int(src.dim(0)), count, HW, int(src.dim(1)), src_c0,
                                                                 int(dst.dim(1)), dst_c0};

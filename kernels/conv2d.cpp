@@ -32,6 +32,14 @@ Geometry geometry(const Shape& x, const Shape& w, const Conv2dParams& p) {
   return g;
 }
 
+// Bytes per batch item of the temporaries a pass stages (padded input, padded output gradient,
+// reflection-padded input gradient), bounded from above, so a batch split leaves them in limits.
+std::vector<uint64_t> staged_bytes_per_item(const Geometry& g) {
+  const uint64_t x = uint64_t(g.C) * (g.H + 2 * g.pad + g.KH) * (g.W + 2 * g.pad + g.KW + 16) * 4;
+  const uint64_t dy = uint64_t(g.K) * (g.OH + 2 * g.KH) * (g.OW + 2 * g.KW + 16) * 4;
+  return {x, dy};
+}
+
 void expect_shape(const char* what, const Tensor& t, const Shape& s) {
   if (t.shape != s) fail("conv2d: ", what, " tensor ", t.describe(), " should be ", shape_text(s));
 }
@@ -246,6 +254,11 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
   expect_shape("output", y, {g.N, g.K, g.OH, g.OW});
   if (bias.defined()) expect_shape("bias", bias, {g.K});
   const std::string lbl = label(g);
+  // Over the binding limit: convolve parts of the batch (each part an ordinary convolution).
+  if (split_batch(rec.device(), {&x, &y}, "conv2d " + lbl, [&](int64_t n0, int64_t n) {
+        conv2d_forward(rec, batch_slice(x, n0, n), w, bias, batch_slice(y, n0, n), p);
+      }, staged_bytes_per_item(g)))
+    return;
   const uint64_t P = uint64_t(g.N) * g.OH * g.OW;
   const double flops = 2.0 * P * g.K * g.C * g.KH * g.KW;
   GemmTiles t = gemm_tiles(rec.device(), g.N * g.OH, g.OW, g.K, g.KW);
@@ -274,6 +287,13 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
   const double flops = 2.0 * P * g.K * g.C * g.KH * g.KW;
   const uint32_t refl = g.reflect ? 1u : 0u;
   const std::string lbl = label(g);
+  // Over the binding limit: parts of the batch, each adding its share to dw and db.
+  if (dx.defined()) expect_shape("input gradient", dx, x.shape);
+  if (split_batch(rec.device(), {&x, &dy, &dx}, "conv2d backward " + lbl, [&](int64_t n0, int64_t n) {
+        conv2d_backward(rec, batch_slice(x, n0, n), w, batch_slice(dy, n0, n),
+                        dx.defined() ? batch_slice(dx, n0, n) : Tensor{}, dw, db, p, arena);
+      }, staged_bytes_per_item(g)))
+    return;
 
   if (dx.defined()) {
     expect_shape("input gradient", dx, x.shape);

@@ -57,21 +57,29 @@ TEST_F(Runtime, MissingBindingIsRefused) {
 }
 
 TEST_F(Runtime, OversizedBindingNamesTheTensor) {
-  // A view larger than the binding limit cannot be made on lavapipe without allocating 128 MiB,
-  // so fake the limit with a real allocation just over a smaller limit check: the recorder
-  // compares the tensor's bytes against maxStorageBufferRange.
+  // The limit forced small (as VKDBA_MAX_BINDING_BYTES does): a raw dispatch over it is refused
+  // naming the tensor and the limit; the op itself splits its work (tests/test_split.cpp).
+  struct Restore {
+    Device& d;
+    ~Restore() { d.set_binding_limit(0); }
+  } restore{dev};
+  dev.set_binding_limit(4096);
   const uint64_t limit = dev.info().max_storage_range;
-  if (limit > (512ull << 20)) GTEST_SKIP() << "device allows " << limit << " bytes per binding";
-  Tensor big = make_tensor(dev, {static_cast<int64_t>(limit / 4 + 16)}, "huge_activation");
+  ASSERT_EQ(limit, 4096u);
+  Tensor big = make_tensor(dev, {2048}, "huge_activation");
   Recorder rec(dev);
   try {
-    ops::fill(rec, big, 0);
+    struct { uint32_t n; float v; } p{2048, 0};
+    rec.dispatch("fill", {out(big)}, p, groups_1d(dev, 2048, 256));
     FAIL() << "an over-limit binding was accepted";
   } catch (const Error& e) {
     std::string m = e.what();
     EXPECT_NE(m.find("huge_activation"), std::string::npos) << m;
     EXPECT_NE(m.find(std::to_string(limit)), std::string::npos) << m;
   }
+  ops::fill(rec, big, 3);
+  rec.run();
+  for (float v : big.download()) ASSERT_EQ(v, 3.0f);
 }
 
 TEST_F(Runtime, TooLargeAllocationIsAClearError) {

@@ -166,6 +166,14 @@ Device::Device(const DeviceOptions& opts) {
   p3.pNext = &m3;
   vkGetPhysicalDeviceProperties2(phys_, &p3);
   info_.max_alloc = m3.maxMemoryAllocationSize;
+  driver_storage_range_ = info_.max_storage_range;
+  driver_texel_elements_ = info_.max_texel_elements;
+  if (const char* lim = std::getenv("VKDBA_MAX_BINDING_BYTES"); lim && *lim) {
+    char* end = nullptr;
+    const unsigned long long b = std::strtoull(lim, &end, 10);
+    if (!end || *end || b < 1024) fail("VKDBA_MAX_BINDING_BYTES must be a byte count of at least 1024, not '", lim, "'");
+    set_binding_limit(b);
+  }
 
   // A queue family with compute.
   uint32_t nq = 0;
@@ -313,6 +321,11 @@ void Device::run_now(const std::function<void(VkCommandBuffer)>& fn) {
   VK_CHECK(vkWaitForFences(dev_, 1, &fence, VK_TRUE, UINT64_MAX));
   vkDestroyFence(dev_, fence, nullptr);
   vkFreeCommandBuffers(dev_, pool_, 1, &cb);
+}
+
+void Device::set_binding_limit(uint64_t bytes) {
+  info_.max_storage_range = bytes ? std::min(driver_storage_range_, bytes) : driver_storage_range_;
+  info_.max_texel_elements = bytes ? std::min(driver_texel_elements_, bytes / 4) : driver_texel_elements_;
 }
 
 void Device::wait_idle() { VK_CHECK(vkQueueWaitIdle(queue_)); }

@@ -65,6 +65,10 @@ class Device {
   bool profiling() const { return profiling_; }
   void set_profiling(bool on) { profiling_ = on && info_.timestamps; }
   bool validation_enabled() const { return validation_; }
+  // Lowers the bytes one binding may span (storage range, and texel range at 4 bytes a texel)
+  // to `bytes`, or restores the driver's limits with 0, so the split paths of the ops
+  // (host/runtime/split.h) run on any device; $VKDBA_MAX_BINDING_BYTES sets it at start.
+  void set_binding_limit(uint64_t bytes);
 
   // Memory placement: host-visible device memory when the driver has plenty of it (lavapipe,
   // resizable BAR), else device-local memory reached through staging copies.
@@ -96,6 +100,7 @@ class Device {
   VkCommandPool pool_ = VK_NULL_HANDLE;
   VkPhysicalDeviceMemoryProperties mem_{};
   bool host_visible_ = true, validation_ = false, profiling_ = false;
+  uint64_t driver_storage_range_ = 0, driver_texel_elements_ = 0;
   uint64_t allocated_ = 0, peak_ = 0;
   std::unique_ptr<PipelineCache> pipelines_;
   std::unique_ptr<Profiler> profiler_;

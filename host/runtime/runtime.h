@@ -5,4 +5,5 @@
 #include "host/runtime/pipeline.h"
 #include "host/runtime/profiler.h"
 #include "host/runtime/recorder.h"
+#include "host/runtime/split.h"
 #include "host/runtime/tensor.h"

@@ -1,0 +1,192 @@
+// Ops over tensors larger than one binding may span: with the device's limit forced small
+// (Device::set_binding_limit, as VKDBA_MAX_BINDING_BYTES does), each op family splits its work
+// along the batch or the flattened range. The split results must equal the unsplit ones (bit
+// for bit where nothing is summed across parts) and the double references.
+#include "host/runtime/split.h"
+#include "kernels/activation.h"
+#include "kernels/activation_ref.h"
+#include "kernels/basic.h"
+#include "kernels/concat.h"
+#include "kernels/conv2d.h"
+#include "kernels/conv2d_ref.h"
+#include "kernels/resample.h"
+#include "kernels/resample_ref.h"
+#include "tests/support/testing.h"
+
+using namespace vkdba;
+using namespace vkdba::testing;
+
+class Split : public VkTest {
+ protected:
+  // Records fn under a binding limit (0: the driver's), runs it and returns the dispatch count.
+  size_t run(uint64_t limit, const std::function<void(Recorder&)>& fn) {
+    struct Restore {
+      Device& d;
+      ~Restore() { d.set_binding_limit(0); }
+    } restore{dev};
+    dev.set_binding_limit(limit);
+    Recorder rec(dev);
+    fn(rec);
+    rec.run();
+    return rec.dispatches();
+  }
+  Tensor tensor(const Shape& s, const std::string& name, uint64_t seed) {
+    return make_tensor(dev, s, name, random_floats(static_cast<size_t>(shape_numel(s)), seed));
+  }
+};
+
+TEST_F(Split, PartsFitAndStayAligned) {
+  struct Restore {
+    Device& d;
+    ~Restore() { d.set_binding_limit(0); }
+  } restore{dev};
+  dev.set_binding_limit(4096);
+  EXPECT_EQ(binding_limit(dev), 4096u);
+  EXPECT_EQ(items_per_part(dev, 10, {400}, "t"), 10);  // 4000 bytes fit
+  EXPECT_EQ(items_per_part(dev, 100, {400}, "t"), 10);
+  EXPECT_EQ(items_per_part(dev, 100, {400, 1000}, "t"), 4);
+  // 36-byte items: starts must fall on 16-byte boundaries, so parts hold a multiple of 4.
+  EXPECT_EQ(items_per_part(dev, 1000, {36}, "t"), 112);
+  // Temporaries bound the part size but not its alignment.
+  EXPECT_EQ(items_per_part(dev, 100, {16}, "t", {1000}), 4);
+  try {
+    items_per_part(dev, 4, {8192}, "conv2d big");
+    FAIL() << "an item over the limit was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("conv2d big"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("4096"), std::string::npos) << e.what();
+  }
+  dev.set_binding_limit(0);
+  EXPECT_GE(binding_limit(dev), 65536u);
+}
+
+TEST_F(Split, PointwiseOps) {
+  const int64_t n = 10003;  // not a multiple of the part size or of 4
+  Tensor x = tensor({n}, "x", 1), y = tensor({n}, "y", 2);
+  Tensor z0 = make_tensor(dev, {n}, "z0"), z1 = make_tensor(dev, {n}, "z1");
+  Tensor c0 = make_tensor(dev, {n}, "c0"), c1 = make_tensor(dev, {n}, "c1");
+  Tensor a0 = make_tensor(dev, {n}, "a0"), a1 = make_tensor(dev, {n}, "a1");
+  Tensor f1 = make_tensor(dev, {n}, "f1");
+  Tensor dx0 = tensor({n}, "dx0", 3), dx1 = tensor({n}, "dx1", 3);
+  auto work = [&](Tensor z, Tensor c, Tensor a, Tensor dx) {
+    return [=](Recorder& rec) {
+      ops::axpby(rec, 0.5f, x, -2.0f, y, z);
+      ops::copy(rec, x, c);
+      ops::activation_forward(rec, ops::Activation::ELU, x, a);
+      ops::activation_backward(rec, ops::Activation::ELU, a, y, dx);
+    };
+  };
+  const size_t whole = run(0, work(z0, c0, a0, dx0));
+  const size_t parts = run(8192, work(z1, c1, a1, dx1));
+  EXPECT_GT(parts, whole) << "the small limit should have split the dispatches";
+  run(8192, [&](Recorder& rec) { ops::fill(rec, f1, 7.0f); });
+  EXPECT_EQ(z1.download(), z0.download());
+  EXPECT_EQ(c1.download(), x.download());
+  EXPECT_EQ(a1.download(), a0.download());
+  EXPECT_EQ(dx1.download(), dx0.download());
+  for (float v : f1.download()) ASSERT_EQ(v, 7.0f);
+  auto xd = to_double(x.download());
+  EXPECT_CLOSE(a1.download(), ref::activation_forward(int(ops::Activation::ELU), xd), 1e-6);
+}
+
+TEST_F(Split, ConcatAndChannelSlices) {
+  const int N = 6, H = 8, W = 12;
+  Tensor a = tensor({N, 5, H, W}, "a", 4), b = tensor({N, 3, H, W}, "b", 5);
+  Tensor y0 = make_tensor(dev, {N, 8, H, W}, "y0"), y1 = make_tensor(dev, {N, 8, H, W}, "y1");
+  Tensor dy = tensor({N, 8, H, W}, "dy", 6);
+  Tensor ga0 = tensor(a.shape, "ga0", 7), gb0 = tensor(b.shape, "gb0", 8);
+  Tensor ga1 = tensor(a.shape, "ga1", 7), gb1 = tensor(b.shape, "gb1", 8);
+  // The frames slice: channels of a batch regrouped as [N/3, 3C, H, W].
+  Tensor s0 = make_tensor(dev, {N / 3, 8, H, W}, "s0"), s1 = make_tensor(dev, {N / 3, 8, H, W}, "s1");
+  auto work = [&](Tensor y, Tensor ga, Tensor gb, Tensor s) {
+    return [=](Recorder& rec) {
+      ops::concat_forward(rec, {a, b}, y);
+      ops::concat_backward(rec, dy, {ga, gb});
+      ops::copy_channels(rec, y.reshape({N / 3, 24, H, W}), 8, s, 0, 8, false);
+    };
+  };
+  const size_t whole = run(0, work(y0, ga0, gb0, s0));
+  // 12 KiB: an item of the 8-channel tensors is 3 KiB (parts of 4), of the regrouped 9 KiB.
+  const size_t parts = run(12288, work(y1, ga1, gb1, s1));
+  EXPECT_GT(parts, whole);
+  EXPECT_EQ(y1.download(), y0.download());
+  EXPECT_EQ(ga1.download(), ga0.download());
+  EXPECT_EQ(gb1.download(), gb0.download());
+  EXPECT_EQ(s1.download(), s0.download());
+  // And y is the concatenation: frame 1 of each group of 3 is y's image 3g + 1.
+  auto yv = y1.download(), sv = s1.download();
+  const size_t img = size_t(8) * H * W;
+  for (int g = 0; g < N / 3; ++g)
+    for (size_t i = 0; i < img; ++i) ASSERT_EQ(sv[g * img + i], yv[(3 * g + 1) * img + i]);
+}
+
+TEST_F(Split, ResampleBilinear) {
+  const int N = 6, C = 4, H = 8, W = 12, OH = 16, OW = 24;
+  Tensor x = tensor({N, C, H, W}, "x", 9), dy = tensor({N, C, OH, OW}, "dy", 10);
+  Tensor y0 = make_tensor(dev, dy.shape, "y0"), y1 = make_tensor(dev, dy.shape, "y1");
+  Tensor dx0 = make_tensor(dev, x.shape, "dx0"), dx1 = make_tensor(dev, x.shape, "dx1");
+  auto work = [&](Tensor y, Tensor dx) {
+    return [=](Recorder& rec) {
+      ops::resample_forward(rec, ops::Resample::Bilinear, x, y);
+      ops::resample_backward(rec, ops::Resample::Bilinear, dy, dx);
+    };
+  };
+  const size_t whole = run(0, work(y0, dx0));
+  const size_t parts = run(16384, work(y1, dx1));  // a 4x16x24 output image is 6 KiB
+  EXPECT_GT(parts, whole);
+  EXPECT_EQ(y1.download(), y0.download());
+  EXPECT_EQ(dx1.download(), dx0.download());
+  EXPECT_CLOSE(y1.download(), ref::resample_forward(true, N * C, H, W, OH, OW, to_double(x.download())), 1e-5);
+  EXPECT_CLOSE(dx1.download(), ref::resample_backward(true, N * C, H, W, OH, OW, to_double(dy.download())), 1e-5);
+}
+
+TEST_F(Split, Conv2dForwardAndBackward) {
+  struct Case { int N, C, H, W, K, k, s, pad; bool reflect; };
+  for (const Case c : {Case{3, 3, 13, 12, 6, 3, 1, 1, false}, Case{3, 3, 13, 12, 6, 3, 1, 1, true},
+                       Case{4, 3, 14, 12, 4, 3, 2, 1, false}, Case{3, 4, 12, 12, 6, 1, 1, 0, false}}) {
+    SCOPED_TRACE(std::to_string(c.k) + "x" + std::to_string(c.k) + " s" + std::to_string(c.s) +
+                 (c.reflect ? " reflect" : ""));
+    ref::Conv2dShape rs{c.N, c.C, c.H, c.W, c.K, c.k, c.k, c.s, c.pad, c.reflect};
+    const Shape ys{c.N, c.K, rs.OH(), rs.OW()};
+    Tensor x = tensor({c.N, c.C, c.H, c.W}, "x", 11), w = tensor({c.K, c.C, c.k, c.k}, "w", 12);
+    Tensor b = tensor({c.K}, "b", 13), dy = tensor(ys, "dy", 14);
+    Tensor y[2], dx[2], dw[2], db[2];
+    size_t n[2];
+    for (int i = 0; i < 2; ++i) {
+      y[i] = make_tensor(dev, ys, "y");
+      dx[i] = make_tensor(dev, x.shape, "dx");
+      dw[i] = make_tensor(dev, w.shape, "dw");
+      db[i] = make_tensor(dev, {c.K}, "db");
+      const ops::Conv2dParams p{c.s, c.pad, c.reflect};
+      // 24 KiB: one image and its staged copies fit, two do not.
+      n[i] = run(i == 0 ? 0 : 24576, [&](Recorder& rec) {
+        ops::conv2d_forward(rec, x, w, b, y[i], p);
+        ops::conv2d_backward(rec, x, w, dy, dx[i], dw[i], db[i], p);
+      });
+    }
+    EXPECT_GT(n[1], n[0]);
+    EXPECT_EQ(y[1].download(), y[0].download());
+    EXPECT_EQ(dx[1].download(), dx[0].download());
+    // dw and db sum over the batch: the parts add their shares in another order.
+    EXPECT_CLOSE(dw[1].download(), to_double(dw[0].download()), 1e-5);
+    EXPECT_CLOSE(db[1].download(), to_double(db[0].download()), 1e-5);
+    auto want = ref::conv2d_forward(rs, to_double(x.download()), to_double(w.download()), to_double(b.download()));
+    EXPECT_CLOSE(y[1].download(), want, 1e-4);
+    auto g = ref::conv2d_backward(rs, to_double(x.download()), to_double(w.download()), to_double(dy.download()));
+    EXPECT_CLOSE(dx[1].download(), g.dx, 1e-4);
+    EXPECT_CLOSE(dw[1].download(), g.dw, 1e-4);
+    EXPECT_CLOSE(db[1].download(), g.db, 1e-4);
+  }
+}
+
+TEST_F(Split, OversizedSingleItemNamesTheOp) {
+  Tensor x = tensor({1, 4, 32, 32}, "one_big_image", 15);
+  Tensor y = make_tensor(dev, {1, 4, 64, 64}, "y");
+  try {
+    run(8192, [&](Recorder& rec) { ops::resample_forward(rec, ops::Resample::Bilinear, x, y); });
+    FAIL() << "an image over the limit was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("resample"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("8192"), std::string::npos) << e.what();
+  }
+}
