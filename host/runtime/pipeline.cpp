@@ -131,11 +131,11 @@ PipelineCache::PipelineCache(Device& dev, const std::string& setting, bool log) 
 
 PipelineCache::~PipelineCache() {
   stop_pool();
-  if (std::getenv("VKDBA_PIPELINE_STATS"))  // TEMP
-    std::fprintf(stderr, "pipelines: used %zu, listed %zu, prebuilt %zu in %.2f s, hits %zu, on demand %zu in %.2f s\n",
-                 used_.size(), stats_.listed, stats_.prebuilt, stats_.prebuild_seconds, stats_.hits, stats_.on_demand,
-                 stats_.on_demand_seconds);
-  save();
+  try {
+    save();
+  } catch (const std::exception& e) {  // the cache is an optimisation: never fail the exit
+    if (log_) std::fprintf(stderr, "vkdba: the pipeline cache was not saved: %s\n", e.what());
+  }
   for (auto& [k, e] : cache_) {
     if (!e.p) continue;
     vkDestroyPipeline(dev_.handle(), e.p->pipeline, nullptr);
@@ -252,11 +252,13 @@ void PipelineCache::start_pool(const std::vector<PipelineKey>& keys, unsigned th
     queue_.push_back(k);
   }
   if (queue_.size() == next_) return;
-  if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
+  // lavapipe (Mesa 22.3) creates one pipeline at a time whatever the threads (152 pipelines:
+  // 3.5 s on 1 thread or 2), so one builder there leaves the other core to the program's setup.
+  if (threads == 0) threads = dev_.info().is_cpu ? 1u : std::max(1u, std::thread::hardware_concurrency());
   threads = std::min<unsigned>(threads, static_cast<unsigned>(queue_.size() - next_));
   pool_start_ = now_s();
   if (log_)
-    std::fprintf(stderr, "vkdba: building %zu pipelines on %u threads (listed in %s)\n", queue_.size() - next_, threads,
+    std::fprintf(stderr, "vkdba: building %zu pipelines on %u thread(s) (listed in %s)\n", queue_.size() - next_, threads,
                  stats_.path.empty() ? "the request" : stats_.path.c_str());
   stop_ = false;
   for (unsigned i = 0; i < threads; ++i) {
