@@ -6,6 +6,7 @@
 #include "kernels/activation.h"
 #include "kernels/activation_ref.h"
 #include "kernels/basic.h"
+#include "kernels/batchnorm.h"
 #include "kernels/concat.h"
 #include "kernels/conv2d.h"
 #include "kernels/conv2d_ref.h"
@@ -188,5 +189,37 @@ TEST_F(Split, OversizedSingleItemNamesTheOp) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("resample"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("8192"), std::string::npos) << e.what();
+  }
+}
+
+TEST_F(Split, BatchNormTrainingAndEvaluation) {
+  const int N = 6, C = 3, H = 8, W = 12;
+  for (bool training : {true, false}) {
+    SCOPED_TRACE(training ? "training" : "evaluation");
+    Tensor x = tensor({N, C, H, W}, "x", 16), dy = tensor(x.shape, "dy", 17);
+    Tensor gamma = tensor({C}, "gamma", 18), beta = tensor({C}, "beta", 19);
+    std::vector<float> rv0 = random_floats(C, 20, 0.5f, 2.0f);
+    Tensor rm[2], rv[2], y[2], save[2], dx[2], dg[2], db[2];
+    size_t n[2];
+    for (int i = 0; i < 2; ++i) {
+      rm[i] = tensor({C}, "running_mean", 21);
+      rv[i] = make_tensor(dev, {C}, "running_var", rv0);
+      y[i] = make_tensor(dev, x.shape, "y");
+      save[i] = make_tensor(dev, {2, C}, "save");
+      dx[i] = tensor(x.shape, "dx", 22);  // gradients start non-zero: the backward adds
+      dg[i] = tensor({C}, "dgamma", 23);
+      db[i] = tensor({C}, "dbeta", 24);
+      ops::BatchNormParams p;
+      p.training = training;
+      n[i] = run(i == 0 ? 0 : 4096, [&](Recorder& rec) {  // an image is 1152 bytes: parts of 3
+        ops::batchnorm_forward(rec, x, gamma, beta, rm[i], rv[i], y[i], save[i], p);
+        ops::batchnorm_backward(rec, x, gamma, save[i], dy, dx[i], dg[i], db[i], training);
+      });
+    }
+    EXPECT_GT(n[1], n[0]);
+    for (auto [a, b] : {std::pair{&y[1], &y[0]}, std::pair{&save[1], &save[0]}, std::pair{&rm[1], &rm[0]},
+                        std::pair{&rv[1], &rv[0]}, std::pair{&dx[1], &dx[0]}, std::pair{&dg[1], &dg[0]},
+                        std::pair{&db[1], &db[0]}})
+      EXPECT_CLOSE(a->download(), to_double(b->download()), 2e-5) << a->name;
   }
 }
