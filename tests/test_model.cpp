@@ -346,7 +346,7 @@ TEST_F(ModelTest, BADepthGradientOffStopsTheLayersDepthGradient) {
 // photometric, and the smoothness term, each against finite differences.
 enum class Chain { Depth, Disp, DispNorm, DispNormUp, Smooth, All };
 
-static void check_chain(Device& dev, Chain chain) {
+static void check_chain(Device& dev, Chain chain, bool fused) {
   const int B = 2, S = 2, H = 24, W = 32;
   ParamStore ps;
   Graph g(ps);
@@ -369,10 +369,14 @@ static void check_chain(Device& dev, Chain chain) {
   Value T = pose_vec(g, "pose_vec", pv, B, S);
   std::vector<Value> terms;
   if (chain != Chain::Smooth) {
-    std::vector<Warped> w;
-    for (int s = 0; s < S; ++s) w.push_back(warp(g, "warp" + std::to_string(s), src[s], depth, T, s, K));
     ops::PhotometricLossOptions po;
-    terms.push_back(photometric_loss(g, "photo", target, w, src, po));
+    if (fused) {
+      terms.push_back(warp_photometric_loss(g, "photo", target, src, depth, T, K, po));
+    } else {
+      std::vector<Warped> w;
+      for (int s = 0; s < S; ++s) w.push_back(warp(g, "warp" + std::to_string(s), src[s], depth, T, s, K));
+      terms.push_back(photometric_loss(g, "photo", target, w, src, po));
+    }
   }
   if (chain == Chain::Smooth || chain == Chain::All) terms.push_back(smoothness(g, "smooth", x, target, 0.1f));
   total_loss(g, terms);
@@ -397,13 +401,15 @@ static void check_chain(Device& dev, Chain chain) {
   int compared = 0;
   for (const char* name : {"x", "pv"}) {
     if (chain == Chain::Smooth && std::string(name) == "pv") continue;
-    SCOPED_TRACE("chain " + std::to_string(static_cast<int>(chain)));
+    SCOPED_TRACE("chain " + std::to_string(static_cast<int>(chain)) + (fused ? " fused warp" : ""));
     expect_directional(ps, name, loss_at, base, 1e-3, 0.06, &compared);
   }
 }
 
 TEST_F(ModelTest, LossChainGradients) {
-  for (Chain c : {Chain::Depth, Chain::Disp, Chain::DispNorm, Chain::DispNormUp, Chain::Smooth, Chain::All}) check_chain(dev, c);
+  for (Chain c : {Chain::Depth, Chain::Disp, Chain::DispNorm, Chain::DispNormUp, Chain::Smooth, Chain::All}) check_chain(dev, c, false);
+  // The training step's photometric term: each warp fused into its map.
+  for (Chain c : {Chain::Depth, Chain::Disp, Chain::DispNorm, Chain::DispNormUp, Chain::All}) check_chain(dev, c, true);
 }
 
 // The model's pose with BA (the layer refining the pose network's on one source): a pose of

@@ -14,6 +14,7 @@
 #include "kernels/smoothness.h"
 #include "kernels/se3.h"
 #include "kernels/warp.h"
+#include "kernels/warp_photometric.h"
 
 namespace vkdba::model {
 
@@ -273,6 +274,36 @@ Value photometric_loss(Graph& g, const std::string& name, Value target, const st
   return l;
 }
 
+Value warp_photometric_loss(Graph& g, const std::string& name, Value target, const std::vector<Value>& sources,
+                            Value depth, Value pose, Value K, const ops::PhotometricLossOptions& opts) {
+  Value l = g.value(name + ".out", {1});
+  auto state = std::make_shared<ops::WarpPhotometricLossState>();
+  std::vector<Value> ins = {target, depth, pose, K};
+  for (Value s : sources) ins.push_back(s);
+  auto gather = [](const Ctx& c, const std::vector<Value>& vs) {
+    std::vector<Tensor> t;
+    for (Value v : vs) t.push_back(c.t(v));
+    return t;
+  };
+  NodeSpec n{name, "warp_photometric_loss", ins, {l},
+             [=](const Ctx& c) {
+               ops::warp_photometric_loss_forward(c.rec, c.t(target), gather(c, sources), c.t(depth), c.t(pose), c.t(K),
+                                                  {}, opts, c.t(l), *state);
+             },
+             [=](const Ctx& c) {
+               std::vector<Tensor> gs;
+               bool any = false;
+               for (Value s : sources) gs.push_back(c.g(s)), any = any || gs.back().defined();
+               if (!any) gs.clear();
+               // Terminal, as photometric_loss.
+               ops::warp_photometric_loss_backward(c.rec, c.t(target), gather(c, sources), c.t(depth), c.t(pose),
+                                                   c.t(K), {}, opts, *state, gs, c.g(depth), c.g(pose), &c.scratch);
+             },
+             ins};
+  g.add(std::move(n));
+  return l;
+}
+
 Value reciprocal(Graph& g, const std::string& name, Value x) {
   Value y = g.value(name + ".out", g.shape(x));
   NodeSpec n{name, "reciprocal", {x}, {y},
@@ -471,16 +502,25 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
     if (native)
       for (int k = 0; k < S; ++k)
         src[k] = L.resize("source_" + std::to_string(k) + "_" + tag, h.sources[k], ops::Resample::Area, ds[2], ds[3]);
-    std::vector<Warped> w;
-    for (int k = 0; k < S; ++k) w.push_back(warp(g, "warp_" + tag + "_" + std::to_string(k), src[k], D, T, k, Ks));
     ops::PhotometricLossOptions po = cfg.photometric;
     po.weight = 1.0f / cfg.scales;
     const std::string name = "photometric_" + tag;
-    Value l = photometric_loss(g, name, native ? img : h.target, w, src, po);
+    // Each warp fused into its photometric map (0.62x the time of warp + map on lavapipe).
+    Value l = warp_photometric_loss(g, name, native ? img : h.target, src, D, T, Ks, po);
     g.keep(l);
     h.terms.push_back({name, l});
     loss_terms.push_back(l);
-    if (tag == "0") h.warped0 = w[0].image;
+    // The pictures' warped source: a forward-only warp (no backward: nothing reads it).
+    if (tag == "0") {
+      Value w0 = g.value("warp_0_0.out", g.shape(src[0])), m0 = g.value("warp_0_0.mask", g.shape(D));
+      const Value s0 = src[0];
+      g.add(NodeSpec{"warp_0_0", "warp", {s0, D, T, Ks}, {w0, m0},
+                     [=](const Ctx& c) {
+                       ops::warp_forward(c.rec, c.t(s0), c.t(D), c.t(T), 0, c.t(Ks), c.t(w0), c.t(m0));
+                     },
+                     {}, std::vector<Value>{}});
+      h.warped0 = w0;
+    }
     // Edge-aware smoothness of the disparity at this scale, against the image at that scale.
     // On the disparity divided by its per-image mean (Monodepth2's norm_disp): the photometric
     // term is blind to the depth's scale (the warp sees mean-normalised depth), so a smoothness

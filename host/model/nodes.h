@@ -26,6 +26,11 @@ Warped warp(Graph& g, const std::string& name, Value src, Value depth, Value pos
 // Terminal loss terms: their backward takes dTotal/dterm = 1 and applies their own weight.
 Value photometric_loss(Graph& g, const std::string& name, Value target, const std::vector<Warped>& warped,
                        const std::vector<Value>& sources, const ops::PhotometricLossOptions& opts);
+// The same term with each source's warp fused into its photometric map
+// (kernels/warp_photometric.h): the warped images are never written. Sources warp with pose
+// entry j of pose [B,S,4,4].
+Value warp_photometric_loss(Graph& g, const std::string& name, Value target, const std::vector<Value>& sources,
+                            Value depth, Value pose, Value K, const ops::PhotometricLossOptions& opts);
 Value smoothness(Graph& g, const std::string& name, Value disp, Value img, float weight, int order = 1);
 struct BAOut {
   Value D, T;
