@@ -195,3 +195,26 @@ TEST_F(PipelineDiskCache, ConcurrentGetBuildsOnce) {
   EXPECT_EQ(d->pipelines().stats().prebuilt, 1u);
   EXPECT_EQ(d->pipelines().size(), 2u);
 }
+
+TEST_F(PipelineDiskCache, PipelinesUnusedForSeveralRunsLeaveTheList) {
+  TempDir dir("pcache_idle");
+  size_t all = 0;
+  {
+    auto d = open_device(dir.path.string());
+    use_pipelines(*d);
+    all = d->pipelines().stats().on_demand;
+  }
+  ASSERT_GE(all, 3u);
+  // Runs that use only fill: the other pipelines stay listed (and built up front) through
+  // kMaxIdleRuns runs without use, then leave.
+  for (uint32_t run = 0; run <= kMaxIdleRuns; ++run) {
+    auto d = open_device(dir.path.string());
+    EXPECT_EQ(d->pipelines().stats().listed, all) << "run " << run;
+    Tensor a = make_tensor(*d, {16}, "a");
+    Recorder rec(*d);
+    ops::fill(rec, a, 1);
+    rec.run();
+  }
+  auto d = open_device(dir.path.string());
+  EXPECT_EQ(d->pipelines().stats().listed, 1u);
+}

@@ -110,7 +110,7 @@ PipelineCache::PipelineCache(Device& dev, const std::string& setting, bool log) 
     if (auto c = read_pipeline_cache(stats_.path, identity_, stats_.warning)) {
       stats_.loaded = true;
       loaded_blob_ = std::move(c->driver_blob);
-      if (auto it = c->programs.find(program_); it != c->programs.end()) listed_ = std::move(it->second);
+      if (auto it = c->programs.find(program_); it != c->programs.end()) listed_ = written_ = std::move(it->second);
     } else if (!stats_.warning.empty()) {
       std::fprintf(stderr, "%s\n", stats_.warning.c_str());
     }
@@ -126,7 +126,9 @@ PipelineCache::PipelineCache(Device& dev, const std::string& setting, bool log) 
     VK_CHECK(vkCreatePipelineCache(dev_.handle(), &ci, nullptr, &vk_cache_));
   }
   stats_.listed = listed_.size();
-  if (!listed_.empty()) start_pool(listed_, 0);
+  std::vector<PipelineKey> keys;
+  for (const ListedPipeline& l : listed_) keys.push_back(l.key);
+  if (!keys.empty()) start_pool(keys, 0);
 }
 
 PipelineCache::~PipelineCache() {
@@ -325,19 +327,19 @@ void PipelineCache::stop_pool() {
 bool PipelineCache::save() {
   std::lock_guard<std::mutex> lock(mutex_);
   if (stats_.path.empty()) return true;
-  // This program's list: what it used, in first-use order, then what it listed and did not use
-  // this time (another mode of the same program may need it again).
-  std::vector<PipelineKey> list = used_;
-  std::set<PipelineKey> seen(list.begin(), list.end());
-  for (const PipelineKey& k : listed_)
-    if (seen.insert(k).second) list.push_back(k);
+  // This program's list: what it used, in first-use order (built first next time), then what it
+  // listed and did not use this time, for kMaxIdleRuns runs (another mode of the same program
+  // may need it again).
+  std::vector<ListedPipeline> list;
+  for (const PipelineKey& k : used_) list.push_back({k, 0});
+  for (const ListedPipeline& l : listed_)
+    if (!used_set_.count(l.key) && l.idle < kMaxIdleRuns) list.push_back({l.key, l.idle + 1});
   size_t n = 0;
   VK_CHECK(vkGetPipelineCacheData(dev_.handle(), vk_cache_, &n, nullptr));
   std::vector<uint8_t> blob(n);
   VK_CHECK(vkGetPipelineCacheData(dev_.handle(), vk_cache_, &n, blob.data()));
   blob.resize(n);
-  const bool learned = seen.size() > std::set<PipelineKey>(listed_.begin(), listed_.end()).size();
-  if (stats_.loaded && !learned && blob == loaded_blob_) return true;
+  if (stats_.loaded && list == written_ && blob == loaded_blob_) return true;
   if (list.empty() && !stats_.loaded) return true;  // nothing to remember
   // Another process may have saved since this one loaded: keep its other programs' lists.
   std::string w;
@@ -351,7 +353,7 @@ bool PipelineCache::save() {
     return false;
   }
   loaded_blob_ = c.driver_blob;
-  listed_ = c.programs[program_];
+  written_ = c.programs[program_];
   stats_.loaded = true;
   return true;
 }

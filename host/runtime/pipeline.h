@@ -93,7 +93,8 @@ class PipelineCache {
   std::string program_;
   bool log_ = true;
   std::vector<uint8_t> loaded_blob_;
-  std::vector<PipelineKey> listed_;  // this program's list as read from the file
+  std::vector<ListedPipeline> listed_;   // this program's list as read from the file
+  std::vector<ListedPipeline> written_;  // ... as last read or written
 
   mutable std::mutex mutex_;
   std::condition_variable cv_;

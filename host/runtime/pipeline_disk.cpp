@@ -17,7 +17,7 @@ namespace fs = std::filesystem;
 // Layout: magic, format version, identity, payload size and checksum, then the payload (the
 // driver's blob, then each program's keys), all little-endian host order.
 static constexpr char kMagic[8] = {'v', 'k', 'd', 'b', 'a', 'p', 'c', '\n'};
-static constexpr uint32_t kFormat = 1;
+static constexpr uint32_t kFormat = 2;
 static constexpr size_t kHeaderBytes = 8 + 4 + 12 + 16 + 8 + 8;
 
 static uint64_t fnv1a(const uint8_t* p, size_t n) {
@@ -128,11 +128,12 @@ std::optional<CacheContents> read_pipeline_cache(const std::string& path, const 
   for (uint64_t np = r.count(r.u32(), 8); np > 0 && r.ok; --np) {
     std::string prog = r.str();
     auto& keys = c.programs[prog];
-    for (uint64_t nk = r.count(r.u32(), 8); nk > 0 && r.ok; --nk) {
-      PipelineKey k;
-      k.first = r.str();
-      k.second.resize(r.count(r.u32(), 4));
-      for (auto& s : k.second) s = r.u32();
+    for (uint64_t nk = r.count(r.u32(), 12); nk > 0 && r.ok; --nk) {
+      ListedPipeline k;
+      k.key.first = r.str();
+      k.key.second.resize(r.count(r.u32(), 4));
+      for (auto& s : k.key.second) s = r.u32();
+      k.idle = r.u32();
       keys.push_back(std::move(k));
     }
   }
@@ -150,10 +151,11 @@ bool write_pipeline_cache(const std::string& path, const CacheIdentity& id, cons
   for (auto& [prog, keys] : c.programs) {
     p.str(prog);
     p.u32(static_cast<uint32_t>(keys.size()));
-    for (auto& [shader, spec] : keys) {
-      p.str(shader);
-      p.u32(static_cast<uint32_t>(spec.size()));
-      for (uint32_t s : spec) p.u32(s);
+    for (auto& [key, idle] : keys) {
+      p.str(key.first);
+      p.u32(static_cast<uint32_t>(key.second.size()));
+      for (uint32_t s : key.second) p.u32(s);
+      p.u32(idle);
     }
   }
   Writer h;

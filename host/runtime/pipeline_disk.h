@@ -15,6 +15,15 @@ namespace vkdba {
 
 using PipelineKey = std::pair<std::string, std::vector<uint32_t>>;  // shader, specialization
 
+// A pipeline of a program's list, with the number of runs of that program since it last used it.
+struct ListedPipeline {
+  PipelineKey key;
+  uint32_t idle = 0;
+  bool operator==(const ListedPipeline&) const = default;
+};
+// Runs a listed pipeline may go unused before it leaves the list.
+constexpr uint32_t kMaxIdleRuns = 4;
+
 struct CacheIdentity {
   uint32_t vendor_id = 0, device_id = 0, driver_version = 0;
   uint8_t uuid[16] = {};
@@ -22,7 +31,7 @@ struct CacheIdentity {
 
 struct CacheContents {
   std::vector<uint8_t> driver_blob;  // vkGetPipelineCacheData's bytes
-  std::map<std::string, std::vector<PipelineKey>> programs;
+  std::map<std::string, std::vector<ListedPipeline>> programs;
 };
 
 // Where the cache lives: `setting` (a directory, or "off"), else $VKDBA_PIPELINE_CACHE, else
