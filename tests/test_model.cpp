@@ -479,7 +479,7 @@ static void expect_ref_directional(const ChainProblem& q, const std::vector<doub
   EXPECT_WITHIN(fd, analytic, 1e-5 * std::abs(analytic) + 1e-9) << what << ": the double reference's gradient";
 }
 
-static void check_chain(Device& dev, Chain chain) {
+static void check_chain(Device& dev, Chain chain, bool fused) {
   ChainProblem q{chain};
   const int B = q.B, S = q.S, H = q.H, W = q.W;
   ParamStore ps;
@@ -504,10 +504,14 @@ static void check_chain(Device& dev, Chain chain) {
   Value T = pose_vec(g, "pose_vec", pv, B, S);
   std::vector<Value> terms;
   if (q.photometric()) {
-    std::vector<Warped> w;
-    for (int s = 0; s < S; ++s) w.push_back(warp(g, "warp" + std::to_string(s), src[s], depth, T, s, K));
     ops::PhotometricLossOptions po;
-    terms.push_back(photometric_loss(g, "photo", target, w, src, po));
+    if (fused) {
+      terms.push_back(warp_photometric_loss(g, "photo", target, src, depth, T, K, po));
+    } else {
+      std::vector<Warped> w;
+      for (int s = 0; s < S; ++s) w.push_back(warp(g, "warp" + std::to_string(s), src[s], depth, T, s, K));
+      terms.push_back(photometric_loss(g, "photo", target, w, src, po));
+    }
   }
   if (q.smooth()) terms.push_back(smoothness(g, "smooth", x, target, 0.1f));
   total_loss(g, terms);
@@ -528,7 +532,7 @@ static void check_chain(Device& dev, Chain chain) {
   q.K = to_double(kv);
   const auto xd = to_double(dv), pd = to_double(pvals);
   const ChainRef r = chain_ref(q, xd, pd);
-  SCOPED_TRACE("chain " + std::to_string(static_cast<int>(chain)));
+  SCOPED_TRACE("chain " + std::to_string(static_cast<int>(chain)) + (fused ? " fused warp" : ""));
   EXPECT_WITHIN(ex.tensor(g.loss()).download()[0], r.loss, 1e-5 * r.loss) << "the loss";
   // Float against double through a bilinear warp and an L1 + SSIM loss: observed <= 4e-5 of
   // the largest gradient element (docs/testing.md has the margins).
@@ -551,7 +555,9 @@ static void check_chain(Device& dev, Chain chain) {
 }
 
 TEST_F(ModelTest, LossChainGradients) {
-  for (Chain c : {Chain::Depth, Chain::Disp, Chain::DispNorm, Chain::DispNormUp, Chain::Smooth, Chain::All}) check_chain(dev, c);
+  for (Chain c : {Chain::Depth, Chain::Disp, Chain::DispNorm, Chain::DispNormUp, Chain::Smooth, Chain::All}) check_chain(dev, c, false);
+  // The training step's photometric term: each warp fused into its map.
+  for (Chain c : {Chain::Depth, Chain::Disp, Chain::DispNorm, Chain::DispNormUp, Chain::All}) check_chain(dev, c, true);
 }
 
 // The model's pose with BA (the layer refining the pose network's on one source): a pose of

@@ -23,11 +23,15 @@ struct DeviceOptions {
   // Timestamp every dispatch; also on when $VKDBA_PROFILE=1.
   bool profiling = false;
   bool log = true;  // print the chosen device, driver and subgroup size to stderr
+  // Pipeline cache on disk: a directory, "off", or empty for $VKDBA_PIPELINE_CACHE, then
+  // $XDG_CACHE_HOME/vkdba or ~/.cache/vkdba (host/runtime/pipeline_disk.h).
+  std::string pipeline_cache;
 };
 
 struct DeviceInfo {
   std::string name, driver, type;
-  uint32_t vendor_id = 0, subgroup_size = 0, api_version = 0;
+  uint32_t vendor_id = 0, device_id = 0, driver_version = 0, subgroup_size = 0, api_version = 0;
+  uint8_t pipeline_cache_uuid[16] = {};
   bool is_cpu = false;
   uint64_t max_storage_range = 0, max_texel_elements = 0, max_alloc = 0;
   uint64_t min_storage_align = 0, min_texel_align = 0;
@@ -61,6 +65,10 @@ class Device {
   bool profiling() const { return profiling_; }
   void set_profiling(bool on) { profiling_ = on && info_.timestamps; }
   bool validation_enabled() const { return validation_; }
+  // Lowers the bytes one binding may span (storage range, and texel range at 4 bytes a texel)
+  // to `bytes`, or restores the driver's limits with 0, so the split paths of the ops
+  // (host/runtime/split.h) run on any device; $VKDBA_MAX_BINDING_BYTES sets it at start.
+  void set_binding_limit(uint64_t bytes);
 
   // Memory placement: host-visible device memory when the driver has plenty of it (lavapipe,
   // resizable BAR), else device-local memory reached through staging copies.
@@ -92,6 +100,7 @@ class Device {
   VkCommandPool pool_ = VK_NULL_HANDLE;
   VkPhysicalDeviceMemoryProperties mem_{};
   bool host_visible_ = true, validation_ = false, profiling_ = false;
+  uint64_t driver_storage_range_ = 0, driver_texel_elements_ = 0;
   uint64_t allocated_ = 0, peak_ = 0;
   std::unique_ptr<PipelineCache> pipelines_;
   std::unique_ptr<Profiler> profiler_;
