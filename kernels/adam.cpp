@@ -11,6 +11,11 @@ void adam_step(Recorder& rec, const Tensor& params, const Tensor& grads, const T
       fail("adam: ", t->describe(), " must have as many elements as the parameters ", params.describe());
   if (step < 1) fail("adam: step counts from 1, got ", step);
   if (grad_scale.defined() && grad_scale.numel() < 1) fail("adam: gradient scale ", grad_scale.describe(), " is empty");
+  if (split_flat(rec.device(), params.numel(), "adam " + params.describe(), [&](int64_t e0, int64_t n) {
+        adam_step(rec, flat_slice(params, e0, n), flat_slice(grads, e0, n), flat_slice(m, e0, n), flat_slice(v, e0, n),
+                  step, p, grad_scale);
+      }))
+    return;
   struct {
     uint32_t n;
     float lr, b1, b2, eps, wd, bc1, bc2, omb1, omb2;

@@ -16,12 +16,20 @@ Tensor as4(const Tensor& t) { return t.rank() == 2 ? t.reshape({t.dim(0), t.dim(
 
 void avgpool_forward(Recorder& rec, const Tensor& x, const Tensor& y) {
   Dims d = dims("avgpool", x, y);
+  if (split_batch(rec.device(), {&x, &y}, "avgpool " + x.describe(), [&](int64_t n0, int64_t n) {
+        avgpool_forward(rec, batch_slice(x, n0, n), batch_slice(y, n0, n));
+      }))
+    return;
   rec.dispatch("avgpool_fwd", {texel(x), out(y)}, d, groups_1d(rec.device(), y.numel(), 256), {},
                {double(x.numel()), 4.0 * (x.numel() + y.numel()), shape_text(x.shape) + "->" + shape_text(y.shape)});
 }
 
 void avgpool_backward(Recorder& rec, const Tensor& dy, const Tensor& dx) {
   Dims d = dims("avgpool backward", dx, dy);
+  if (split_batch(rec.device(), {&dy, &dx}, "avgpool backward " + dx.describe(), [&](int64_t n0, int64_t n) {
+        avgpool_backward(rec, batch_slice(dy, n0, n), batch_slice(dx, n0, n));
+      }))
+    return;
   rec.dispatch("avgpool_bwd", {texel(dy), inout(dx)}, d, groups_1d(rec.device(), dx.numel(), 256), {},
                {double(dx.numel()), 4.0 * (2 * dx.numel() + dy.numel()), shape_text(dx.shape) + "->" + shape_text(dy.shape)});
 }

@@ -19,6 +19,10 @@ void maxpool_forward(Recorder& rec, const Tensor& x, const Tensor& y, const Tens
   check("output", y, os);
   check("argmax", argmax, os);
   if (x.dim(2) * x.dim(3) >= (1 << 24)) fail("maxpool: plane of ", x.describe(), " too large for float indices");
+  if (split_batch(rec.device(), {&x, &y, &argmax}, "maxpool " + x.describe(), [&](int64_t n0, int64_t n) {
+        maxpool_forward(rec, batch_slice(x, n0, n), batch_slice(y, n0, n), batch_slice(argmax, n0, n), p);
+      }))
+    return;
   struct { int NC, H, W, OH, OW; } pc{int(x.dim(0) * x.dim(1)), int(x.dim(2)), int(x.dim(3)), int(os[2]), int(os[3])};
   rec.dispatch("maxpool_fwd", {texel(x), out(y), out(argmax)}, pc, groups_1d(rec.device(), y.numel(), 256),
                {uint32_t(p.kernel), uint32_t(p.stride), uint32_t(p.pad)},
@@ -29,6 +33,10 @@ void maxpool_backward(Recorder& rec, const Tensor& dy, const Tensor& argmax, con
   Shape os = maxpool_output_shape(dx.shape, p);
   check("output gradient", dy, os);
   check("argmax", argmax, os);
+  if (split_batch(rec.device(), {&dy, &argmax, &dx}, "maxpool backward " + dx.describe(), [&](int64_t n0, int64_t n) {
+        maxpool_backward(rec, batch_slice(dy, n0, n), batch_slice(argmax, n0, n), batch_slice(dx, n0, n), p);
+      }))
+    return;
   struct { int NC, H, W, OH, OW; } pc{int(dx.dim(0) * dx.dim(1)), int(dx.dim(2)), int(dx.dim(3)), int(os[2]), int(os[3])};
   rec.dispatch("maxpool_bwd", {texel(dy), texel(argmax), inout(dx)}, pc, groups_1d(rec.device(), dx.numel(), 256),
                {uint32_t(p.kernel), uint32_t(p.stride), uint32_t(p.pad)},

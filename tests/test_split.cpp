@@ -2,14 +2,20 @@
 // (Device::set_binding_limit, as VKDBA_MAX_BINDING_BYTES does), each op family splits its work
 // along the batch or the flattened range. The split results must equal the unsplit ones (bit
 // for bit where nothing is summed across parts) and the double references.
+#include <cmath>
+
 #include "host/runtime/split.h"
 #include "kernels/activation.h"
 #include "kernels/activation_ref.h"
+#include "kernels/adam.h"
+#include "kernels/avgpool.h"
 #include "kernels/basic.h"
 #include "kernels/batchnorm.h"
 #include "kernels/concat.h"
 #include "kernels/conv2d.h"
 #include "kernels/conv2d_ref.h"
+#include "kernels/gradnorm.h"
+#include "kernels/maxpool.h"
 #include "kernels/resample.h"
 #include "kernels/resample_ref.h"
 #include "tests/support/testing.h"
@@ -222,4 +228,43 @@ TEST_F(Split, BatchNormTrainingAndEvaluation) {
                         std::pair{&db[1], &db[0]}})
       EXPECT_CLOSE(a->download(), to_double(b->download()), 2e-5) << a->name;
   }
+}
+
+TEST_F(Split, AdamGradNormAndPools) {
+  // Adam and the gradient norm over a flat parameter arena; pools along the batch.
+  const int64_t n = 70001;
+  Tensor g = tensor({n}, "grads", 25);
+  Tensor w[2], m[2], v[2], norm[2];
+  const int N = 6, C = 8, H = 32, W = 48, OH = 16, OW = 24;
+  Tensor x = tensor({N, C, H, W}, "x", 26), dy = tensor({N, C, OH, OW}, "dy", 27);
+  Tensor my[2], am[2], mdx[2], ay[2], adx[2];
+  size_t k[2];
+  for (int i = 0; i < 2; ++i) {
+    w[i] = tensor({n}, "params", 28);
+    m[i] = tensor({n}, "m", 29);
+    v[i] = make_tensor(dev, {n}, "v", random_floats(n, 30, 0.0f, 1.0f));
+    norm[i] = make_tensor(dev, {4}, "norm");
+    my[i] = make_tensor(dev, dy.shape, "maxpool.y");
+    am[i] = make_tensor(dev, dy.shape, "maxpool.argmax");
+    mdx[i] = make_tensor(dev, x.shape, "maxpool.dx");
+    ay[i] = make_tensor(dev, dy.shape, "avgpool.y");
+    adx[i] = make_tensor(dev, x.shape, "avgpool.dx");
+    // 64 KiB: parts of four 4096-element slices of the gradient norm, one 48 KiB pool image.
+    k[i] = run(i == 0 ? 0 : 65536, [&](Recorder& rec) {
+      ops::grad_norm(rec, g, norm[i], 1.0f);
+      ops::adam_step(rec, w[i], g, m[i], v[i], 3, {}, norm[i]);
+      ops::maxpool_forward(rec, x, my[i], am[i]);
+      ops::maxpool_backward(rec, dy, am[i], mdx[i]);
+      ops::avgpool_forward(rec, x, ay[i]);
+      ops::avgpool_backward(rec, dy, adx[i]);
+    });
+  }
+  EXPECT_GT(k[1], k[0]);
+  for (auto [a, b] : {std::pair{&norm[1], &norm[0]}, std::pair{&w[1], &w[0]}, std::pair{&m[1], &m[0]},
+                      std::pair{&v[1], &v[0]}, std::pair{&my[1], &my[0]}, std::pair{&am[1], &am[0]},
+                      std::pair{&mdx[1], &mdx[0]}, std::pair{&ay[1], &ay[0]}, std::pair{&adx[1], &adx[0]}})
+    EXPECT_EQ(a->download(), b->download()) << a->name;
+  double ss = 0;
+  for (float f : g.download()) ss += double(f) * f;
+  EXPECT_NEAR(norm[1].download()[1], std::sqrt(ss), 1e-4 * std::sqrt(ss));
 }
