@@ -203,7 +203,8 @@ Pipeline& PipelineCache::get(const std::string& shader, const std::vector<uint32
   std::unique_lock<std::mutex> lock(mutex_);
   PipelineKey key(shader, spec);
   Entry& e = cache_[key];  // map nodes stay put
-  if (used_set_.insert(key).second) {
+  if (!e.used) {
+    e.used = true;
     used_.push_back(key);
     if (used_.size() == 1 && log_ && !stats_.path.empty() && listed_.empty())
       std::fprintf(stderr, "vkdba: no pipelines listed for %s in %s yet: building them as they are first used\n",
@@ -332,8 +333,10 @@ bool PipelineCache::save() {
   // may need it again).
   std::vector<ListedPipeline> list;
   for (const PipelineKey& k : used_) list.push_back({k, 0});
-  for (const ListedPipeline& l : listed_)
-    if (!used_set_.count(l.key) && l.idle < kMaxIdleRuns) list.push_back({l.key, l.idle + 1});
+  for (const ListedPipeline& l : listed_) {
+    auto it = cache_.find(l.key);
+    if ((it == cache_.end() || !it->second.used) && l.idle < kMaxIdleRuns) list.push_back({l.key, l.idle + 1});
+  }
   size_t n = 0;
   VK_CHECK(vkGetPipelineCacheData(dev_.handle(), vk_cache_, &n, nullptr));
   std::vector<uint8_t> blob(n);

@@ -13,7 +13,6 @@
 #include <map>
 #include <memory>
 #include <mutex>
-#include <set>
 #include <string>
 #include <thread>
 #include <vector>
@@ -80,7 +79,7 @@ class PipelineCache {
   struct Entry {
     std::unique_ptr<Pipeline> p;
     State state = State::New;
-    bool prebuilt = false, hit = false;
+    bool prebuilt = false, hit = false, used = false;
   };
   std::unique_ptr<Pipeline> build(const PipelineKey& key) const;
   void start_pool(const std::vector<PipelineKey>& keys, unsigned threads);
@@ -100,7 +99,6 @@ class PipelineCache {
   std::condition_variable cv_;
   std::map<PipelineKey, Entry> cache_;
   std::vector<PipelineKey> used_;  // keys asked for in this process, in first-use order
-  std::set<PipelineKey> used_set_;
   std::vector<PipelineKey> queue_;
   size_t next_ = 0, active_workers_ = 0;
   bool stop_ = false;
