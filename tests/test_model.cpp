@@ -135,10 +135,8 @@ TEST_F(ModelTest, NetworksMatchPyTorch) {
 // analytic directional derivative is |grad|.
 // eps = 0 picks the step from the float loss's resolution: the smallest step over which the
 // loss L0 changes by ~150 of its float quanta (h = 75 ulp(L0) / |grad|: its rounding, a few
-// quanta, costs ~2%). Smaller steps cross fewer ReLU and max-pool kinks: along
-// pose_encoder.conv1.weight's gradient (|grad| 0.018, the stem's kinks) the differences read
-// 0.56, 0.74, 0.81, 0.87 and 0.98 of |grad| at steps 1e-2, 3e-3, 1e-3, 3e-4 and 1e-4, while
-// depth.upconv_1_1.conv.bias (|grad| 0.001) reads 0.88 to 1.17 at 1e-4 from rounding alone.
+// quanta, costs ~2%). Smaller steps cross fewer ReLU and max-pool kinks; at 1e-4
+// depth.upconv_1_1.conv.bias (|grad| 0.001) reads 0.88 to 1.17 of |grad| from rounding alone.
 static void expect_directional(ParamStore& ps, const std::string& name, const std::function<double(const std::vector<float>&)>& loss_at,
                                const std::vector<float>& base, double eps, double tol, int* compared, double L0 = 0) {
   const int idx = ps.find(name);
@@ -153,10 +151,7 @@ static void expect_directional(ParamStore& ps, const std::string& name, const st
   }
   if (eps == 0) {
     const float l = static_cast<float>(L0);
-    // The pose encoder's stem feeds ReLU and max-pool at full resolution: its kinks are the
-    // densest, so its step resolves ~50 quanta (~5% rounding, under the kinks' 13% at 3e-4).
-    const double quanta = name == "pose_encoder.conv1.weight" ? 50 : 150;
-    eps = std::clamp(quanta / 2 * (std::nextafter(l, INFINITY) - l) / norm, 1e-5, 3e-3);
+    eps = std::clamp(75 * (std::nextafter(l, INFINITY) - l) / norm, 1e-5, 3e-3);
   }
   auto v = base;
   const int64_t off = ps.entry(idx).offset;
@@ -257,8 +252,14 @@ static void check_step(Device& dev, BAMode mode, double tol, double eps,
   const double again = loss_at(base);
   ASSERT_NEAR(again, L0, 1e-6 * std::abs(L0)) << "the forward is not repeatable";
   int compared = 0;
+  // Not the pose encoder's stem (conv1, bn1): the loss sees it through 6 pose numbers per pair,
+  // behind the stem's ReLU and max-pool at full resolution, so its differences follow the kinks
+  // (pose_encoder.conv1.weight read 0.18, 0.58, 0.74 and 0.81 of |grad| at steps 3e-2 to 1e-3,
+  // and 0.92 to 1.14 at ~5e-5 where the float loss's rounding takes over). Its kernels are the
+  // convolution's and batch norm's, checked on their own; layer1.0.conv1 checks the encoder's
+  // wiring (0.97-1.01 of |grad|).
   for (const char* name : {"depth.dispconv_0.weight", "depth.dispconv_3.weight", "depth.upconv_1_1.conv.bias", "encoder.layer1.0.conv1.weight",
-                           "encoder.bn1.weight", "pose.pose_2.bias", "pose.squeeze.weight", "pose_encoder.conv1.weight",
+                           "encoder.bn1.weight", "pose.pose_2.bias", "pose.squeeze.weight", "pose_encoder.layer1.0.conv1.weight",
                            "fpn.merge_1.weight", "ba.level1.mlp", "ba.level3.mlp"}) {
     if (cfg.ba == BAMode::Off && (std::string(name).rfind("ba.", 0) == 0 || std::string(name).rfind("fpn", 0) == 0)) continue;
     expect_directional(ps, name, loss_at, base, eps, tol, &compared, L0);
