@@ -43,7 +43,7 @@ Value Layers::param_const(const std::string& name, const Shape& shape, float v, 
 
 Value Layers::conv(const std::string& name, Value x, int out_ch, int k, int stride, bool bias, bool reflect, Init init,
                    std::optional<float> bias_init) {
-  const Shape& xs = shape(x);
+  const Shape xs = shape(x);  // a copy: adding the weights to the graph moves its shapes
   if (xs.size() != 4) fail("conv '", name, "': input '", g_.desc(x).name, "' is ", shape_text(xs), ", not NCHW");
   const int64_t cin = xs[1];
   const Shape ws = {out_ch, cin, k, k};
@@ -178,7 +178,7 @@ Value Layers::concat(const std::string& name, const std::vector<Value>& xs) {
   Shape os = shape(xs.at(0));
   os[1] = 0;
   for (Value v : xs) {
-    const Shape& s = shape(v);
+    const Shape s = shape(v);
     if (s.size() != 4 || s[0] != os[0] || s[2] != os[2] || s[3] != os[3])
       fail("concat '", name, "': input '", g_.desc(v).name, "' ", shape_text(s), " does not match ", shape_text(shape(xs[0])));
     os[1] += s[1];
@@ -247,7 +247,7 @@ Value Layers::reshape(const std::string& name, Value x, const Shape& s) {
 }
 
 Value Layers::global_avgpool(const std::string& name, Value x) {
-  const Shape& s = shape(x);
+  const Shape s = shape(x);
   Value y = g_.value(name + ".out", {s[0], s[1], 1, 1});
   NodeSpec n{name, "global_avgpool", {x}, {y},
              [=](const Ctx& c) { ops::global_avgpool_forward(c.rec, c.t(x), c.t(y)); },
@@ -258,7 +258,7 @@ Value Layers::global_avgpool(const std::string& name, Value x) {
 }
 
 Value Layers::linear(const std::string& name, Value x, int out, bool bias) {
-  const Shape& s = shape(x);
+  const Shape s = shape(x);
   const int64_t in = s.at(1);
   const double bound = 1.0 / std::sqrt(static_cast<double>(in));
   Value w = param_uniform(name + ".weight", {out, in}, bound);

@@ -522,7 +522,7 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   // The photometric and smoothness terms of one output scale, from depth D (normalised) and the
   // disparity whose smoothness is penalised.
   auto scale_terms = [&](int s, const std::string& tag, Value D, Value disp) {
-    const Shape& ds = g.shape(disps[s]);
+    const Shape ds = g.shape(disps[s]);  // a copy: adding values to the graph moves its shapes
     Value img = s == 0 ? h.target : L.resize("target_" + std::to_string(s), h.target, ops::Resample::Area, ds[2], ds[3]);
     // The images and K the warp sees: the input's, or at this scale's size.
     const bool native = s > 0 && at_scale;

@@ -56,7 +56,7 @@ std::vector<Value> depth_decoder(Layers& L, const std::string& prefix, const std
       // A residual head starts at zero bias: the sum starts where the coarsest head does.
       Value logit = L.conv(d, x, 1, 3, 1, true, true, Init::TorchDefault, residual ? std::optional<float>(0.0f) : cfg.head_bias);
       if (residual) {
-        const Shape& ls = L.shape(logit);
+        const Shape ls = L.shape(logit);  // a copy: adding values to the graph moves its shapes
         logit = L.add(d + ".residual", logit, L.resize(d + ".coarse", coarse_logit, Resample::Bilinear, ls[2], ls[3]));
       }
       coarse_logit = logit;
