@@ -23,27 +23,18 @@
 #include "host/eval/depth_io.h"
 #include "host/eval/infer_io.h"
 #include "host/eval/report.h"
+#include "tests/support/files.h"
 #include "tests/support/testing.h"
 
 using namespace vkdba::eval;
 namespace fs = std::filesystem;
+using vkdba::testing::FileSizeLimit;
+using vkdba::testing::slurp;
+using vkdba::testing::spit;
 using vkdba::testing::TempDir;
 
 namespace {
 
-// Every regular file this process writes stops growing at `bytes` (writes past it fail with
-// EFBIG): a full disk, without root, until destroyed.
-struct FileSizeLimit {
-  rlimit old{};
-  explicit FileSizeLimit(rlim_t bytes) {
-    ::signal(SIGXFSZ, SIG_IGN);  // else the kernel kills the process at the limit
-    ::getrlimit(RLIMIT_FSIZE, &old);
-    rlimit r = old;
-    r.rlim_cur = bytes;
-    EXPECT_EQ(::setrlimit(RLIMIT_FSIZE, &r), 0);
-  }
-  ~FileSizeLimit() { ::setrlimit(RLIMIT_FSIZE, &old); }
-};
 
 // Files (not folders) below dir, relative to it.
 std::set<std::string> files_below(const fs::path& dir) {

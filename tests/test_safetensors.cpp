@@ -20,37 +20,20 @@
 #include "host/common/error.h"
 #include "host/common/file_io.h"
 #include "host/common/safetensors.h"
+#include "tests/support/files.h"
 #include "tests/support/testing.h"
 
 using namespace vkdba;
 namespace fs = std::filesystem;
+using vkdba::testing::FileSizeLimit;
+using vkdba::testing::slurp;
+using vkdba::testing::spit;
 using vkdba::testing::TempDir;
 
 namespace {
 
-// Every regular file this process writes stops growing at `bytes` (writes past it fail with
-// EFBIG, "File too large"): a full disk, without root, until destroyed.
-struct FileSizeLimit {
-  rlimit old{};
-  explicit FileSizeLimit(rlim_t bytes) {
-    ::signal(SIGXFSZ, SIG_IGN);  // else the kernel kills the process at the limit
-    ::getrlimit(RLIMIT_FSIZE, &old);
-    rlimit r = old;
-    r.rlim_cur = bytes;
-    EXPECT_EQ(::setrlimit(RLIMIT_FSIZE, &r), 0);
-  }
-  ~FileSizeLimit() { ::setrlimit(RLIMIT_FSIZE, &old); }
-};
 
-std::string slurp(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(f)), {});
-}
 
-void spit(const std::string& path, const std::string& bytes) {
-  std::ofstream f(path, std::ios::binary | std::ios::trunc);
-  f << bytes;
-}
 
 TensorFile sample() {
   TensorFile f;

@@ -20,6 +20,7 @@
 #include "host/data/gen/dataset.h"
 #include "host/eval/report.h"
 #include "host/train/trainer.h"
+#include "tests/support/files.h"
 #include "tests/support/testing.h"
 
 using namespace vkdba;
@@ -28,26 +29,8 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// Every regular file this process writes stops growing at `bytes` (writes past it fail with
-// EFBIG): a full disk, without root, until destroyed.
-struct FileSizeLimit {
-  rlimit old{};
-  explicit FileSizeLimit(rlim_t bytes) {
-    ::signal(SIGXFSZ, SIG_IGN);  // else the kernel kills the process at the limit
-    ::getrlimit(RLIMIT_FSIZE, &old);
-    rlimit r = old;
-    r.rlim_cur = bytes;
-    EXPECT_EQ(::setrlimit(RLIMIT_FSIZE, &r), 0);
-  }
-  ~FileSizeLimit() { ::setrlimit(RLIMIT_FSIZE, &old); }
-};
 
-std::string slurp(const fs::path& path) {
-  std::ifstream f(path, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(f)), {});
-}
 
-void spit(const fs::path& path, const std::string& bytes) { std::ofstream(path, std::ios::binary | std::ios::trunc) << bytes; }
 
 bool any_tmp(const fs::path& dir) {
   for (const auto& e : fs::recursive_directory_iterator(dir))
