@@ -1,7 +1,7 @@
 #pragma once
 // SE(3) exponential map and its vector-Jacobian product, in any scalar type (double for the
 // CPU references). shaders/include/se3.glsl is the same math in GLSL, term for term.
-// Tangent xi = (v, w): translation part first, then rotation (../shared spec convention).
+// Tangent xi = (v, w): translation part first, then rotation, the order of every 6-vector in the BA layer.
 // exp(xi) = (R, t): R = I + A W + B W^2, t = V v, V = I + B W + C W^2, W = [w]x, s = |w|^2,
 // A = sin(th)/th, B = (1 - cos th)/th^2, C = (th - sin th)/th^3; Taylor series near th = 0.
 #include <array>
