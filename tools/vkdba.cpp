@@ -141,8 +141,7 @@ static EvalOutcome evaluate(Device& dev, graph::ParamStore& params, const model:
   // The baseline the model must beat: a flat depth map (after the same median scaling).
   so.on_frame = nullptr;
   so.progress = false;
-  e.flat = eval::evaluate_depth_split(ds.root, split,
-                                      [&](const cv::Mat&) { return cv::Mat(m.height, m.width, CV_32F, cv::Scalar(10.0f)); }, so);
+  e.flat = eval::flat_depth_baseline(ds.root, split, m.height, m.width, so);
   // The harder one: the training frames' mean depth map, predicted for every test image. A model
   // that only learnt the dataset's average layout scores about this.
   e.mean_depth = eval::mean_depth_baseline(ds.root, ds.train_split, split, eval::DepthSource::Auto, so).result;

@@ -202,15 +202,6 @@ std::string Trainer::last_good() const {
   return "the last good checkpoint is " + checkpoint_path() + " (step " + std::to_string(good_step_) + ")";
 }
 
-void Trainer::save(const std::map<std::string, std::string>& config) {
-  try {
-    save_checkpoint(checkpoint_path(), params_, st_, config);
-  } catch (const std::exception& e) {  // vkdba::Error, or a folder that cannot be made
-    fail("step ", st_.step, ": ", e.what(), "; the run stops: ", last_good());
-  }
-  good_step_ = st_.step;
-}
-
 // A failed write (a full disk) stops the run naming the file, the reason and what is kept.
 template <class F>
 void Trainer::checked_write(F&& write) {
@@ -219,6 +210,11 @@ void Trainer::checked_write(F&& write) {
   } catch (const std::exception& e) {  // vkdba::Error, or a folder that cannot be made
     fail("step ", st_.step, ": ", e.what(), "; the run stops: ", last_good());
   }
+}
+
+void Trainer::save(const std::map<std::string, std::string>& config) {
+  checked_write([&] { save_checkpoint(checkpoint_path(), params_, st_, config); });
+  good_step_ = st_.step;
 }
 
 // Keeps only the log lines of steps the checkpoint has (a killed run may have logged more, or
