@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "host/runtime/split.h"
+
 namespace vkdba::ops {
 
 namespace {
@@ -33,22 +35,15 @@ Tensor& ensure(Recorder& rec, Tensor& slot, const Shape& shape, const std::strin
 // Per-source planes of the state start 256 bytes aligned (storage views need 16).
 int64_t plane_stride(int64_t n) { return (n + 63) / 64 * 64; }
 
-// The element step between S views of one buffer at a constant step (then the combine
-// kernel reads them in place), else 0.
-uint64_t constant_step(const std::vector<Tensor>& v) {
-  if (v.size() == 1) return 1;  // one view: the step is never used
-  if (v[1].buf != v[0].buf || v[1].offset <= v[0].offset) return 0;
-  uint64_t step = v[1].offset - v[0].offset;
-  for (size_t s = 2; s < v.size(); ++s)
-    if (v[s].buf != v[0].buf || v[s].offset != v[0].offset + s * step) return 0;
-  return step % 4 == 0 ? step / 4 : 0;
-}
-
 }  // namespace
 
 void photometric_map_forward(Recorder& rec, const Tensor& pred, const Tensor& target, const Tensor& map, float alpha) {
   MapPush p = map_check("photometric_map_forward", pred, target, map);
   p.alpha = alpha;
+  if (split_batch(rec.device(), {&pred, &target, &map}, "photometric map " + pred.describe(), [&](int64_t n0, int64_t n) {
+        photometric_map_forward(rec, batch_slice(pred, n0, n), batch_slice(target, n0, n), batch_slice(map, n0, n), alpha);
+      }))
+    return;
   const uint64_t n = uint64_t(p.B) * p.H * p.W;
   rec.dispatch("photometric", {texel(pred), texel(target), out(map)}, p, groups_1d(rec.device(), n, 256), {},
                {n * p.C * 60.0, n * (p.C * 8.0 + 4), shape_text(pred.shape)});
@@ -60,6 +55,14 @@ void photometric_map_backward(Recorder& rec, const Tensor& pred, const Tensor& t
   MapPush p = map_check(op, pred, target, gmap);
   p.alpha = alpha;
   if (gpred.shape != pred.shape) fail(op, ": gradient ", gpred.describe(), " should be ", shape_text(pred.shape));
+  const uint64_t item = uint64_t(p.C) * p.H * p.W * 4;
+  if (split_batch(rec.device(), {&pred, &target, &gmap, &gpred}, "photometric map backward " + pred.describe(),
+                  [&](int64_t n0, int64_t n) {
+                    photometric_map_backward(rec, batch_slice(pred, n0, n), batch_slice(target, n0, n),
+                                             batch_slice(gmap, n0, n), batch_slice(gpred, n0, n), alpha, arena);
+                  },
+                  {3 * item}))
+    return;
   const uint64_t n = uint64_t(p.B) * p.C * p.H * p.W;
   Tensor coef = temp(rec, arena, {3, int64_t(n)}, "photometric.coef");
   rec.dispatch("photometric_coef", {texel(pred), texel(target), texel(gmap), out(coef)}, p,
@@ -84,11 +87,34 @@ void loss_finalize(Recorder& rec, const Tensor& partials, int64_t groups, int co
 namespace {
 
 struct CombinePush {
-  uint32_t n, stride, mstride;
+  uint32_t n, base;
   float noise;
   uint32_t seed;
   float weight;
 };
+
+// Pixels per combine pass: the whole map when each source's plane fits one binding, else a
+// multiple of the workgroup so that every part fills whole rows of the partial sums.
+int64_t combine_part(const Device& dev, int64_t n, const char* op) {
+  int64_t k = items_per_part(dev, n, {4}, op);
+  if (k >= n) return n;
+  k -= k % 256;
+  if (k == 0) fail(op, ": a part of 256 pixels is over the device's binding limit");
+  return k;
+}
+
+// The bindings of a combine pass over pixels [e0, e0 + k): the S maps, identity maps and masks
+// (absent ones repeat an existing view: they are never read).
+std::vector<Arg> combine_inputs(const PhotometricLossState& st, const PhotometricLossOptions& opts, size_t S,
+                                    int64_t stride, int64_t e0, int64_t k) {
+  std::vector<Arg> b;
+  auto plane = [&](const Tensor& t, size_t s) { return t.view(std::min(s, S - 1) * stride + e0, {k}); };
+  for (size_t s = 0; s < 4; ++s) b.push_back(texel(plane(st.reproj, s)));
+  for (size_t s = 0; s < 4; ++s) b.push_back(texel(opts.automask ? plane(st.identity, s) : plane(st.reproj, s)));
+  for (size_t s = 0; s < 4; ++s)
+    b.push_back(texel(opts.use_valid_mask ? st.masks[std::min(s, S - 1)].view(e0, {k}) : plane(st.reproj, s)));
+  return b;
+}
 
 void check_list(const char* op, const char* what, const std::vector<Tensor>& v, size_t S, const Shape& shape) {
   if (v.size() != S) fail(op, ": ", S, " warped views but ", v.size(), " ", what);
@@ -140,32 +166,24 @@ void photometric_loss_from_maps(Recorder& rec, const Tensor& target, int64_t S_,
   }
   if (opts.use_valid_mask) {
     check_list(op, "masks", masks, S, {B, 1, H, W});
-    if (uint64_t step = constant_step(masks)) {
-      st.mask_stride = int64_t(step);
-      // A view spanning all S planes (Tensor::view stays inside the first).
-      st.masks = Tensor{masks[0].buf, masks[0].offset, {int64_t((S - 1) * step) + n}, "photometric.masks"};
-    } else {
-      // Copied into one tensor (kept by the state, reused when it is ours and fits).
-      Shape ms{int64_t(S), stride};
-      bool ours = st.masks.defined() && st.masks.shape == ms &&
-                  std::none_of(masks.begin(), masks.end(), [&](const Tensor& m) { return m.buf == st.masks.buf; });
-      if (!ours) st.masks = make_tensor(rec.device(), ms, "photometric.masks");
-      st.mask_stride = stride;
-      for (size_t s = 0; s < S; ++s) rec.copy(masks[s], st.masks.view(s * stride, {B, 1, H, W}));
-    }
+    st.masks = masks;  // views: the caller keeps them until backward
   }
   const uint32_t groups = ceil_div(n, 256);
   const int slots = opts.reduce == SourceReduce::Sum ? int(S) : 1;
   ensure(rec, st.partials, {int64_t(groups), 2 * slots}, "photometric.partials");
   ensure(rec, st.sums, {8}, "photometric.sums");
-  CombinePush p{uint32_t(n), uint32_t(stride), uint32_t(st.mask_stride), opts.identity_noise, opts.noise_seed,
-                opts.weight};
-  const Tensor& id = opts.automask ? st.identity : st.reproj;
-  const Tensor& mk = opts.use_valid_mask ? st.masks : st.reproj;
-  rec.dispatch("loss_combine", {texel(st.reproj), texel(id), texel(mk), vkdba::out(st.partials)}, p, {groups, 1, 1},
-               {uint32_t(S), opts.reduce == SourceReduce::Sum ? 0u : 1u, opts.automask ? 1u : 0u,
-                opts.use_valid_mask ? 1u : 0u},
-               {double(n) * S * 4, double(n) * S * 12, shape_text(st.reproj.shape)});
+  const int64_t part = combine_part(rec.device(), n, op);
+  for (int64_t e0 = 0; e0 < n; e0 += part) {
+    const int64_t k = std::min(part, n - e0);
+    CombinePush p{uint32_t(k), uint32_t(e0), opts.identity_noise, opts.noise_seed, opts.weight};
+    std::vector<Arg> b = combine_inputs(st, opts, S, stride, e0, k);
+    const int64_t g0 = e0 / 256, gk = ceil_div(k, 256);
+    b.push_back(vkdba::out(st.partials.view(g0 * 2 * slots, {gk, 2 * slots})));
+    rec.dispatch("loss_combine", b, p, {uint32_t(gk), 1, 1},
+                 {uint32_t(S), opts.reduce == SourceReduce::Sum ? 0u : 1u, opts.automask ? 1u : 0u,
+                  opts.use_valid_mask ? 1u : 0u},
+                 {double(k) * S * 4, double(k) * S * 12, shape_text(st.reproj.shape)});
+  }
   loss_finalize(rec, st.partials, groups, 2 * slots, slots, {}, opts.weight, opts.accumulate, st.sums, out);
 }
 
@@ -190,18 +208,21 @@ void photometric_loss_map_gradients(Recorder& rec, const Tensor& target, int64_t
   if (!st.reproj.defined() || st.reproj.dim(0) != S) fail(op, ": state does not come from a forward with ", S, " views");
   const int64_t B = target.dim(0), H = target.dim(2), W = target.dim(3), n = B * H * W;
   if (opts.automask && !st.identity.defined()) fail(op, ": automask needs the identity maps of forward");
-  if (opts.use_valid_mask && !st.masks.defined()) fail(op, ": the valid mask needs the masks of forward");
+  if (opts.use_valid_mask && st.masks.size() != size_t(S)) fail(op, ": the valid mask needs the masks of forward");
   const int64_t stride = plane_stride(n);
   if (gmap.numel() < S * stride) fail(op, ": map gradient ", gmap.describe(), " should hold ", S, " planes of ", stride);
-  CombinePush p{uint32_t(n), uint32_t(stride), uint32_t(st.mask_stride), opts.identity_noise, opts.noise_seed,
-                opts.weight};
-  const Tensor& id = opts.automask ? st.identity : st.reproj;
-  const Tensor& mk = opts.use_valid_mask ? st.masks : st.reproj;
-  rec.dispatch("loss_combine_bwd", {texel(st.reproj), texel(id), texel(mk), in(st.sums), out(gmap)}, p,
-               {ceil_div(n, 256), 1, 1},
-               {uint32_t(S), opts.reduce == SourceReduce::Sum ? 0u : 1u, opts.automask ? 1u : 0u,
-                opts.use_valid_mask ? 1u : 0u},
-               {double(n) * S * 4, double(n) * S * 16, shape_text(st.reproj.shape)});
+  const int64_t part = combine_part(rec.device(), n, op);
+  for (int64_t e0 = 0; e0 < n; e0 += part) {
+    const int64_t k = std::min(part, n - e0);
+    CombinePush p{uint32_t(k), uint32_t(e0), opts.identity_noise, opts.noise_seed, opts.weight};
+    std::vector<Arg> b = combine_inputs(st, opts, size_t(S), stride, e0, k);
+    b.push_back(in(st.sums));
+    for (int64_t s = 0; s < 4; ++s) b.push_back(out(gmap.view(std::min(s, S - 1) * stride + e0, {k})));
+    rec.dispatch("loss_combine_bwd", b, p, {ceil_div(k, 256), 1, 1},
+                 {uint32_t(S), opts.reduce == SourceReduce::Sum ? 0u : 1u, opts.automask ? 1u : 0u,
+                  opts.use_valid_mask ? 1u : 0u},
+                 {double(k) * S * 4, double(k) * S * 16, shape_text(st.reproj.shape)});
+  }
 }
 
 }  // namespace vkdba::ops

@@ -40,15 +40,15 @@ struct PhotometricLossOptions {
 struct PhotometricLossState {
   Tensor reproj;    // [S, stride] per-source photometric maps (planes of B*H*W, 256-byte aligned)
   Tensor identity;  // [S, stride] identity maps (automask only)
-  Tensor masks;     // validity masks, planes mask_stride apart (use_valid_mask only; the
-                    // caller's tensors when they are equally spaced views of one buffer)
-  int64_t mask_stride = 0;
+  std::vector<Tensor> masks;  // the caller's validity masks (use_valid_mask only; views, not copies)
   Tensor sums;      // [8]: per-slot numerators then denominators
   Tensor partials;  // per-workgroup partial sums
 };
 
 // target [B,3,H,W]; warped: S tensors [B,3,H,W] (S <= 4); masks: S tensors [B,1,H,W] (used
-// with use_valid_mask); sources: the S unwarped source images (used with automask).
+// with use_valid_mask; the state keeps views of them, so they must live unchanged until backward);
+// sources: the S unwarped source images (used with automask). Over the device's binding limit
+// every pass works in parts (of the batch, or of the pixels for the combine), with the same sums.
 // out: a [>=1] device tensor; out[0] gets weight * L.
 void photometric_loss_forward(Recorder& rec, const Tensor& target, const std::vector<Tensor>& warped,
                               const std::vector<Tensor>& masks, const std::vector<Tensor>& sources,

@@ -1,5 +1,7 @@
 #include "kernels/warp.h"
 
+#include "host/runtime/split.h"
+
 namespace vkdba::ops {
 
 namespace {
@@ -44,6 +46,12 @@ void warp_forward(Recorder& rec, const Tensor& src, const Tensor& depth, const T
   WarpGeometry g = warp_geometry(op, src, depth, pose, s, K);
   expect_shape(op, warped, src.shape, "warped");
   expect_shape(op, mask, depth.shape, "mask");
+  if (split_batch(rec.device(), {&src, &depth, &pose, &warped, &mask}, "warp " + src.describe(),
+                  [&](int64_t n0, int64_t n) {
+                    warp_forward(rec, batch_slice(src, n0, n), batch_slice(depth, n0, n), batch_slice(pose, n0, n), s,
+                                 read_slice(rec, K, n0, n), batch_slice(warped, n0, n), batch_slice(mask, n0, n), params);
+                  }))
+    return;
   WarpPush p{uint32_t(g.B), uint32_t(g.C), uint32_t(g.H), uint32_t(g.W), uint32_t(g.S), uint32_t(s), params.z_min};
   const double n = double(g.B * g.H * g.W);
   rec.dispatch("warp", {texel(src), texel(depth), in(pose), in(K), out(warped), out(mask)}, p,
@@ -63,6 +71,15 @@ void warp_backward(Recorder& rec, const Tensor& src, const Tensor& depth, const 
   if (gpose.defined()) expect_shape(op, gpose, pose.shape, "gpose");
   if (!gsrc.defined() && !gdepth.defined() && !gpose.defined()) return;
   const uint32_t groups = ceil_div(g.H * g.W, kWarpGroup);
+  auto slice = [](const Tensor& t, int64_t n0, int64_t n) { return t.defined() ? batch_slice(t, n0, n) : t; };
+  if (split_batch(rec.device(), {&src, &depth, &pose, &gwarped, &gsrc, &gdepth, &gpose}, "warp backward " + src.describe(),
+                  [&](int64_t n0, int64_t n) {
+                    warp_backward(rec, batch_slice(src, n0, n), batch_slice(depth, n0, n), batch_slice(pose, n0, n), s,
+                                  read_slice(rec, K, n0, n), batch_slice(gwarped, n0, n), slice(gsrc, n0, n),
+                                  slice(gdepth, n0, n), slice(gpose, n0, n), params, arena);
+                  },
+                  {gpose.defined() ? uint64_t(groups) * 48 : 0}))
+    return;
   // Unused bindings get the pose tensor, read-only: nothing is written to them.
   Tensor part = gpose.defined() ? temp(rec, arena, {g.B, groups, 12}, "warp.pose_partials") : pose;
   WarpPush p{uint32_t(g.B), uint32_t(g.C), uint32_t(g.H), uint32_t(g.W), uint32_t(g.S), uint32_t(s), params.z_min};

@@ -1,5 +1,9 @@
 #include "kernels/warp_photometric.h"
 
+#include <algorithm>
+
+#include "host/runtime/split.h"
+
 namespace vkdba::ops {
 
 namespace {
@@ -43,6 +47,25 @@ Tensor& ensure(Recorder& rec, Tensor& slot, const Shape& shape, const std::strin
   return slot;
 }
 
+// Images per part when the bindings of either direction exceed the device's limit (B when
+// they fit). Forward and backward split alike, so a part's coefficients are where backward
+// looks for them: [3, n*C*H*W] blocks one after another.
+int64_t images_per_part(const Device& dev, const WarpGeometry& g, const char* op, const Tensor& src) {
+  // (The intrinsics' 36-byte rows are copied per part: see read_slice.)
+  const uint64_t img = uint64_t(g.H * g.W) * 4, pose = uint64_t(g.S) * 64;
+  const uint64_t groups = ceil_div(g.H * g.W, kBwdGroup);
+  return items_per_part(dev, g.B, {g.C * img, img, pose, g.C * img, img, img, 3 * g.C * img, g.C * img},
+                        std::string(op) + " " + src.describe(), {groups * 48});
+}
+
+Tensor slice(const Tensor& t, int64_t n0, int64_t n) { return t.defined() ? batch_slice(t, n0, n) : t; }
+
+// A part's block of the coefficients.
+Tensor coef_part(const Tensor& coef, const WarpGeometry& g, int64_t n0, int64_t n) {
+  const int64_t per = g.C * g.H * g.W;
+  return coef.defined() ? coef.view(3 * n0 * per, {3, n * per}, coef.name) : coef;
+}
+
 }  // namespace
 
 void warp_photometric_forward(Recorder& rec, const Tensor& src, const Tensor& depth, const Tensor& pose, int s,
@@ -53,6 +76,16 @@ void warp_photometric_forward(Recorder& rec, const Tensor& src, const Tensor& de
   expect_shape(op, map, depth.shape, "map");
   expect_shape(op, mask, depth.shape, "mask");
   if (coef.defined()) expect_shape(op, coef, {3, g.B * g.C * g.H * g.W}, "coefficient");
+  const int64_t step = images_per_part(rec.device(), g, "warp_photometric", src);
+  if (step < g.B) {
+    for (int64_t n0 = 0; n0 < g.B; n0 += step) {
+      const int64_t n = std::min(step, g.B - n0);
+      warp_photometric_forward(rec, batch_slice(src, n0, n), batch_slice(depth, n0, n), batch_slice(pose, n0, n), s,
+                               read_slice(rec, K, n0, n), batch_slice(target, n0, n), batch_slice(map, n0, n),
+                               batch_slice(mask, n0, n), coef_part(coef, g, n0, n), params);
+    }
+    return;
+  }
   const uint32_t run = run_length(rec.device(), params), nrun = ceil_div(g.W, run);
   Push p{uint32_t(g.B), uint32_t(g.H), uint32_t(g.W), uint32_t(g.S), uint32_t(s), nrun, params.warp.z_min, params.alpha};
   const double n = double(g.B * g.H * g.W), halo = 3.0 * (run + 2) / run;  // warps per pixel
@@ -78,6 +111,17 @@ void warp_photometric_backward(Recorder& rec, const Tensor& src, const Tensor& d
   if (gdepth.defined()) expect_shape(op, gdepth, depth.shape, "gdepth");
   if (gpose.defined()) expect_shape(op, gpose, pose.shape, "gpose");
   if (!gsrc.defined() && !gdepth.defined() && !gpose.defined()) return;
+  const int64_t step = images_per_part(rec.device(), g, "warp_photometric", src);
+  if (step < g.B) {
+    for (int64_t n0 = 0; n0 < g.B; n0 += step) {
+      const int64_t n = std::min(step, g.B - n0);
+      warp_photometric_backward(rec, batch_slice(src, n0, n), batch_slice(depth, n0, n), batch_slice(pose, n0, n), s,
+                                read_slice(rec, K, n0, n), batch_slice(target, n0, n), batch_slice(gmap, n0, n),
+                                coef_part(coef, g, n0, n), slice(gsrc, n0, n), slice(gdepth, n0, n),
+                                slice(gpose, n0, n), params, arena);
+    }
+    return;
+  }
   const uint32_t groups = ceil_div(g.H * g.W, kBwdGroup);
   // Unused bindings get the pose tensor, read-only: nothing is written to them.
   Tensor part = gpose.defined() ? temp(rec, arena, {g.B, groups, 12}, "warp_photometric.pose_partials") : pose;

@@ -20,7 +20,9 @@ struct WarpPhotometricParams {
 
 // src [B,C,H,W] (C <= 4), depth [B,1,H,W], pose [B,S,4,4] or [B,4,4], K [B,3,3], target
 // [B,C,H,W] -> map [B,1,H,W] (photometric_map_forward of the warped source), mask [B,1,H,W]
-// (warp_forward's). coef: undefined (forward only) or [3, B*C*H*W]: what backward needs.
+// (warp_forward's). coef: undefined (forward only) or [3, B*C*H*W]: what backward needs. Over
+// the device's binding limit both directions work in parts of the batch, and coef then holds
+// one [3, n*C*H*W] block per part of n images.
 void warp_photometric_forward(Recorder& rec, const Tensor& src, const Tensor& depth, const Tensor& pose, int s,
                               const Tensor& K, const Tensor& target, const Tensor& map, const Tensor& mask,
                               const Tensor& coef, const WarpPhotometricParams& params = {});

@@ -1,7 +1,9 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
 // Combines per-source photometric maps into masked sums (forward) or per-source map gradients
-// (backward, variant bwd). Maps are [S,B,H,W] flattened to [S, n]; n = B*H*W.
+// (backward, variant bwd). Each source's map, identity map and mask is its own binding (n
+// pixels of [B,H,W] each), so that a range of pixels too large for one binding can be
+// combined in parts: `base` is the part's first pixel in the whole map.
 //   MODE 0 (sum over sources, the paper): slot s gets m_s * reproj_s and m_s, where
 //     m_s = valid_s (if USE_MASK) * [reproj_s < identity_s + noise] (if AUTOMASK).
 //     L = sum_s num_s / max(den_s, 1).
@@ -19,18 +21,49 @@ layout(constant_id = 0) const uint S = 2;
 layout(constant_id = 1) const uint MODE = 0;
 layout(constant_id = 2) const uint AUTOMASK = 0;
 layout(constant_id = 3) const uint USE_MASK = 1;
-layout(binding = 0) uniform samplerBuffer reproj;
-layout(binding = 1) uniform samplerBuffer ident;
-layout(binding = 2) uniform samplerBuffer valid;
+// Sources beyond S are bound to source 0's tensors and never read.
+layout(binding = 0) uniform samplerBuffer reproj0;
+layout(binding = 1) uniform samplerBuffer reproj1;
+layout(binding = 2) uniform samplerBuffer reproj2;
+layout(binding = 3) uniform samplerBuffer reproj3;
+layout(binding = 4) uniform samplerBuffer ident0;
+layout(binding = 5) uniform samplerBuffer ident1;
+layout(binding = 6) uniform samplerBuffer ident2;
+layout(binding = 7) uniform samplerBuffer ident3;
+layout(binding = 8) uniform samplerBuffer valid0;
+layout(binding = 9) uniform samplerBuffer valid1;
+layout(binding = 10) uniform samplerBuffer valid2;
+layout(binding = 11) uniform samplerBuffer valid3;
 #ifndef BACKWARD
-layout(std430, binding = 3) writeonly buffer Part { float part[]; };
+layout(std430, binding = 12) writeonly buffer Part { float part[]; };
 shared float red[8 * 64];
 #else
-layout(std430, binding = 3) readonly buffer Sums { float sums[]; };
-layout(std430, binding = 4) writeonly buffer GM { float gmap[]; };
+layout(std430, binding = 12) readonly buffer Sums { float sums[]; };
+layout(std430, binding = 13) writeonly buffer GM0 { float gmap0[]; };
+layout(std430, binding = 14) writeonly buffer GM1 { float gmap1[]; };
+layout(std430, binding = 15) writeonly buffer GM2 { float gmap2[]; };
+layout(std430, binding = 16) writeonly buffer GM3 { float gmap3[]; };
 #endif
-// Per-source planes start `stride` (maps) and `mstride` (masks) elements apart.
-layout(push_constant) uniform P { uint n, stride, mstride; float noise; uint seed; float weight; } p;
+layout(push_constant) uniform P { uint n, base; float noise; uint seed; float weight; } p;
+
+float reproj(uint s, int i) {
+  if (s == 0) return texelFetch(reproj0, i).r;
+  if (s == 1) return texelFetch(reproj1, i).r;
+  if (s == 2) return texelFetch(reproj2, i).r;
+  return texelFetch(reproj3, i).r;
+}
+float ident(uint s, int i) {
+  if (s == 0) return texelFetch(ident0, i).r;
+  if (s == 1) return texelFetch(ident1, i).r;
+  if (s == 2) return texelFetch(ident2, i).r;
+  return texelFetch(ident3, i).r;
+}
+float valid(uint s, int i) {
+  if (s == 0) return texelFetch(valid0, i).r;
+  if (s == 1) return texelFetch(valid1, i).r;
+  if (s == 2) return texelFetch(valid2, i).r;
+  return texelFetch(valid3, i).r;
+}
 
 // A 32-bit integer hash (PCG output permutation) to [0, 1): the same value in both passes.
 float hash01(uint v) {
@@ -41,6 +74,7 @@ float hash01(uint v) {
 
 void main() {
   const uint id = gl_WorkGroupID.x * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
+  const uint gid = p.base + id;  // the noise follows the pixel, not the part
   const bool in_range = id < p.n;
   const uint slots = MODE == 0 ? S : 1;
   float num[4] = float[4](0, 0, 0, 0), den[4] = float[4](0, 0, 0, 0);
@@ -48,10 +82,10 @@ void main() {
   if (in_range) {
     if (MODE == 0) {
       for (uint s = 0; s < S; ++s) {
-        float r = texelFetch(reproj, int(s * p.stride + id)).r;
-        float m = USE_MASK != 0 ? texelFetch(valid, int(s * p.mstride + id)).r : 1.0;
+        float r = reproj(s, int(id));
+        float m = USE_MASK != 0 ? valid(s, int(id)) : 1.0;
         if (AUTOMASK != 0) {
-          float idl = texelFetch(ident, int(s * p.stride + id)).r + p.noise * hash01((id * S + s) ^ p.seed);
+          float idl = ident(s, int(id)) + p.noise * hash01((gid * S + s) ^ p.seed);
           m *= r < idl ? 1.0 : 0.0;
         }
         num[s] = m * r;
@@ -62,13 +96,13 @@ void main() {
       bool any = false;
       if (AUTOMASK != 0)
         for (uint s = 0; s < S; ++s) {
-          float idl = texelFetch(ident, int(s * p.stride + id)).r + p.noise * hash01((id * S + s) ^ p.seed);
+          float idl = ident(s, int(id)) + p.noise * hash01((gid * S + s) ^ p.seed);
           if (idl < best) best = idl;
           any = true;
         }
       for (uint s = 0; s < S; ++s) {
-        if (USE_MASK != 0 && texelFetch(valid, int(s * p.mstride + id)).r < 0.5) continue;
-        float r = texelFetch(reproj, int(s * p.stride + id)).r;
+        if (USE_MASK != 0 && valid(s, int(id)) < 0.5) continue;
+        float r = reproj(s, int(id));
         if (r < best || !any) { best = r; winner = int(s); }
         any = true;
       }
@@ -98,7 +132,10 @@ void main() {
     float g = 0.0;
     if (MODE == 0) g = den[s] * p.weight / max(sums[S + s], 1.0);
     else if (winner == int(s)) g = p.weight / max(sums[1], 1.0);
-    gmap[s * p.stride + id] = g;
+    if (s == 0) gmap0[id] = g;
+    else if (s == 1) gmap1[id] = g;
+    else if (s == 2) gmap2[id] = g;
+    else gmap3[id] = g;
   }
 #endif
 }

@@ -129,7 +129,7 @@ TEST_F(Photometric, LossOverSources) {
     EXPECT_NEAR(got, want, 1e-5 * (1 + std::abs(want))) << tag;
     for (int s = 0; s < S; ++s) EXPECT_CLOSE(gwt[s].download(), gw[s], 1e-4) << tag << " view " << s;
     if (o.use_valid_mask) {
-      // Masks as equally spaced views of one buffer are read in place: same answer.
+      // Masks are read in place (views of another buffer here): same answer.
       const int64_t step = 296;
       std::vector<float> packed(step * S, 0);
       for (int s = 0; s < S; ++s) std::copy(mv[s].begin(), mv[s].end(), packed.begin() + s * step);
@@ -140,7 +140,8 @@ TEST_F(Photometric, LossOverSources) {
       Recorder rec2(dev);
       ops::photometric_loss_forward(rec2, tt, warped, views, sources, o, outv, st2);
       rec2.run();
-      EXPECT_EQ(st2.masks.buf, pk.buf);
+      ASSERT_EQ(st2.masks.size(), size_t(S));
+      for (int s = 0; s < S; ++s) EXPECT_EQ(st2.masks[s].buf, pk.buf);
       EXPECT_NEAR(outv.download()[0], want + (o.accumulate ? L : 0.0), 1e-5 * (1 + std::abs(want))) << tag;
     }
   }

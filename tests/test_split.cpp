@@ -15,10 +15,16 @@
 #include "kernels/conv2d.h"
 #include "kernels/conv2d_ref.h"
 #include "kernels/gradnorm.h"
+#include "kernels/linear.h"
 #include "kernels/maxpool.h"
 #include "kernels/resample.h"
 #include "kernels/resample_ref.h"
+#include "kernels/se3_ops_ref.h"
+#include "kernels/smoothness.h"
+#include "kernels/warp_photometric.h"
 #include "tests/support/testing.h"
+
+#include <array>
 
 using namespace vkdba;
 using namespace vkdba::testing;
@@ -267,4 +273,152 @@ TEST_F(Split, AdamGradNormAndPools) {
   double ss = 0;
   for (float f : g.download()) ss += double(f) * f;
   EXPECT_NEAR(norm[1].download()[1], std::sqrt(ss), 1e-4 * std::sqrt(ss));
+}
+
+namespace {
+
+// Poses from exp(xi) that move some pixels out of the image, K per image.
+std::vector<float> test_poses(int B, int S, uint64_t seed) {
+  auto xi = random_floats(size_t(B) * S * 6, seed, -0.15f, 0.15f);
+  std::vector<float> pose;
+  for (int i = 0; i < B * S; ++i) {
+    std::array<double, 6> x;
+    for (int k = 0; k < 6; ++k) x[k] = xi[6 * i + k] * (k >= 3 ? 0.4 : 1.0);
+    for (double v : ref::se3_exp_pose<double>(x)) pose.push_back(float(v));
+  }
+  return pose;
+}
+std::vector<float> test_K(int B, int H, int W) {
+  std::vector<float> K;
+  for (int b = 0; b < B; ++b) {
+    std::vector<float> k = {float(W) + b, 0, 0.5f * W - 0.3f * b, 0, float(W) - 1, 0.5f * H + 0.2f * b, 0, 0, 1};
+    K.insert(K.end(), k.begin(), k.end());
+  }
+  return K;
+}
+
+}  // namespace
+
+TEST_F(Split, WarpAndFusedWarpPhotometric) {
+  const int B = 6, C = 3, H = 8, W = 12, S = 2;
+  Tensor target = tensor({B, C, H, W}, "target", 20), depth = make_tensor(dev, {B, 1, H, W}, "depth",
+                                                                          random_floats(size_t(B) * H * W, 21, 1.5f, 3));
+  std::vector<Tensor> src = {tensor(target.shape, "src0", 22), tensor(target.shape, "src1", 23)};
+  Tensor pose = make_tensor(dev, {B, S, 4, 4}, "pose", test_poses(B, S, 24));
+  Tensor K = make_tensor(dev, {B, 3, 3}, "K", test_K(B, H, W));
+  Tensor gw = tensor(target.shape, "gwarped", 25);
+  struct Out {
+    Tensor warped, mask, gsrc, gdepth, gpose, loss, fsrc0, fsrc1, fdepth, fpose;
+    ops::WarpPhotometricLossState st;
+  } o[2];
+  size_t n[2];
+  for (int i = 0; i < 2; ++i) {
+    o[i].warped = make_tensor(dev, target.shape, "warped");
+    o[i].mask = make_tensor(dev, depth.shape, "mask");
+    o[i].gsrc = make_tensor(dev, target.shape, "gsrc");
+    o[i].gdepth = make_tensor(dev, depth.shape, "gdepth");
+    o[i].gpose = make_tensor(dev, pose.shape, "gpose");
+    o[i].loss = make_tensor(dev, {1}, "loss");
+    o[i].fsrc0 = make_tensor(dev, target.shape, "fsrc0");
+    o[i].fsrc1 = make_tensor(dev, target.shape, "fsrc1");
+    o[i].fdepth = make_tensor(dev, depth.shape, "fdepth");
+    o[i].fpose = make_tensor(dev, pose.shape, "fpose");
+    ops::PhotometricLossOptions po;
+    po.automask = true;
+    // 8 KiB: two of the fused op's coefficient blocks (3.4 KiB an image) fit, three do not.
+    n[i] = run(i == 0 ? 0 : 8192, [&](Recorder& rec) {
+      ops::warp_forward(rec, src[1], depth, pose, 1, K, o[i].warped, o[i].mask);
+      ops::warp_backward(rec, src[1], depth, pose, 1, K, gw, o[i].gsrc, o[i].gdepth, o[i].gpose);
+      ops::warp_photometric_loss_forward(rec, target, src, depth, pose, K, {}, po, o[i].loss, o[i].st);
+      ops::warp_photometric_loss_backward(rec, target, src, depth, pose, K, {}, po, o[i].st, {o[i].fsrc0, o[i].fsrc1},
+                                          o[i].fdepth, o[i].fpose);
+    });
+  }
+  EXPECT_GT(n[1], n[0]);
+  EXPECT_EQ(o[1].warped.download(), o[0].warped.download());
+  EXPECT_EQ(o[1].mask.download(), o[0].mask.download());
+  EXPECT_EQ(o[1].gdepth.download(), o[0].gdepth.download());
+  // Scatters (float compare-and-swap adds) and the batch's pose sums: another order.
+  EXPECT_CLOSE(o[1].gsrc.download(), to_double(o[0].gsrc.download()), 1e-5);
+  EXPECT_CLOSE(o[1].gpose.download(), to_double(o[0].gpose.download()), 1e-5);
+  EXPECT_EQ(o[1].loss.download(), o[0].loss.download());
+  EXPECT_CLOSE(o[1].fsrc0.download(), to_double(o[0].fsrc0.download()), 1e-5);
+  EXPECT_CLOSE(o[1].fsrc1.download(), to_double(o[0].fsrc1.download()), 1e-5);
+  EXPECT_EQ(o[1].fdepth.download(), o[0].fdepth.download());
+  EXPECT_CLOSE(o[1].fpose.download(), to_double(o[0].fpose.download()), 1e-5);
+}
+
+TEST_F(Split, PhotometricLossCombinesInPartsOfPixels) {
+  // One-channel maps of 8 x 96 pixels (3 KiB a plane): under a 2 KiB limit the combine runs
+  // over parts of 512 pixels, the map passes over parts of the batch.
+  const int B = 8, C = 1, H = 8, W = 12, S = 2;
+  Tensor target = tensor({B, C, H, W}, "target", 30);
+  std::vector<Tensor> warped, masks, sources;
+  for (int s = 0; s < S; ++s) {
+    warped.push_back(tensor(target.shape, "warped", 31 + s));
+    sources.push_back(tensor(target.shape, "source", 33 + s));
+    auto m = random_floats(size_t(B) * H * W, 35 + s, 0, 1);
+    for (float& v : m) v = v < 0.2f ? 0.0f : 1.0f;
+    masks.push_back(make_tensor(dev, {B, 1, H, W}, "mask", m));
+  }
+  for (const auto reduce : {ops::SourceReduce::Sum, ops::SourceReduce::Min}) {
+    SCOPED_TRACE(reduce == ops::SourceReduce::Sum ? "sum" : "min");
+    ops::PhotometricLossOptions po;
+    po.reduce = reduce;
+    po.automask = true;
+    po.identity_noise = 1e-3f;  // the noise follows the pixel, whichever part reads it
+    Tensor loss[2], g[2][S];
+    size_t n[2];
+    for (int i = 0; i < 2; ++i) {
+      loss[i] = make_tensor(dev, {1}, "loss");
+      for (int s = 0; s < S; ++s) g[i][s] = make_tensor(dev, target.shape, "g");
+      ops::PhotometricLossState st;
+      n[i] = run(i == 0 ? 0 : 2048, [&](Recorder& rec) {
+        ops::photometric_loss_forward(rec, target, warped, masks, sources, po, loss[i], st);
+        ops::photometric_loss_backward(rec, target, warped, po, st, {g[i][0], g[i][1]});
+      });
+    }
+    EXPECT_GT(n[1], n[0]);
+    // Parts of whole workgroups fill the same rows of partial sums: the same loss, bit for bit.
+    EXPECT_EQ(loss[1].download(), loss[0].download());
+    for (int s = 0; s < S; ++s) EXPECT_EQ(g[1][s].download(), g[0][s].download());
+  }
+}
+
+TEST_F(Split, SmoothnessAndLinear) {
+  const int B = 6, C = 3, H = 8, W = 12;
+  Tensor disp = make_tensor(dev, {B, 1, H, W}, "disp", random_floats(size_t(B) * H * W, 40, 0.1f, 1));
+  Tensor img = tensor({B, C, H, W}, "img", 41);
+  Tensor x = tensor({B, 100}, "x", 42), w = tensor({5, 100}, "w", 43), bias = tensor({5}, "bias", 44);
+  Tensor dy = tensor({B, 5}, "dy", 45);
+  for (int order : {1, 2}) {
+    SCOPED_TRACE("order " + std::to_string(order));
+    Tensor loss[2], gd[2], y[2], dx[2], dw[2], db[2];
+    size_t n[2];
+    for (int i = 0; i < 2; ++i) {
+      loss[i] = make_tensor(dev, {1}, "loss");
+      gd[i] = make_tensor(dev, disp.shape, "gdisp");
+      y[i] = make_tensor(dev, {B, 5}, "y");
+      dx[i] = make_tensor(dev, x.shape, "dx");
+      dw[i] = make_tensor(dev, w.shape, "dw");
+      db[i] = make_tensor(dev, {5}, "db");
+      ops::SmoothnessState st;
+      // 2 KiB: one 3x8x12 image (1152 bytes) a part; rows of x (400 bytes) in parts of 5, the
+      // second starting unaligned (y's 20-byte rows are copied).
+      n[i] = run(i == 0 ? 0 : 2048, [&](Recorder& rec) {
+        ops::smoothness_forward(rec, disp, img, 0.5f, loss[i], false, st, order);
+        ops::smoothness_backward(rec, disp, img, 0.5f, st, gd[i], nullptr, order);
+        ops::linear_forward(rec, x, w, bias, y[i]);
+        ops::linear_backward(rec, x, w, dy, dx[i], dw[i], db[i]);
+      });
+    }
+    EXPECT_GT(n[1], n[0]);
+    // The per-image sums land in the same rows: the loss and its gradient bit for bit.
+    EXPECT_EQ(loss[1].download(), loss[0].download());
+    EXPECT_EQ(gd[1].download(), gd[0].download());
+    EXPECT_EQ(y[1].download(), y[0].download());
+    EXPECT_EQ(dx[1].download(), dx[0].download());
+    EXPECT_CLOSE(dw[1].download(), to_double(dw[0].download()), 1e-5);
+    EXPECT_CLOSE(db[1].download(), to_double(db[0].download()), 1e-5);
+  }
 }

@@ -4,6 +4,7 @@
 #include <numeric>
 
 #include "host/runtime/device.h"
+#include "host/runtime/recorder.h"
 
 namespace vkdba {
 
@@ -50,5 +51,29 @@ Tensor batch_slice(const Tensor& t, int64_t n0, int64_t n) {
 }
 
 Tensor flat_slice(const Tensor& t, int64_t e0, int64_t n) { return t.view(e0, {n}, t.name); }
+
+bool bindable(const Device& dev, const Tensor& t) {
+  const DeviceInfo& di = dev.info();
+  const uint64_t align = std::max<uint64_t>({16, di.min_storage_align, di.min_texel_align});
+  return t.offset % align == 0;
+}
+
+Tensor read_slice(Recorder& rec, const Tensor& t, int64_t n0, int64_t n) {
+  Tensor v = batch_slice(t, n0, n);
+  if (bindable(rec.device(), v)) return v;
+  Tensor c = make_tensor(rec.device(), v.shape, t.name + ".part");
+  rec.copy(v, c);
+  return c;
+}
+
+Tensor write_slice(Recorder& rec, const Tensor& t, int64_t n0, int64_t n) {
+  Tensor v = batch_slice(t, n0, n);
+  return bindable(rec.device(), v) ? v : make_tensor(rec.device(), v.shape, t.name + ".part");
+}
+
+void put_slice(Recorder& rec, const Tensor& part, const Tensor& t, int64_t n0, int64_t n) {
+  Tensor v = batch_slice(t, n0, n);
+  if (part.buf != v.buf || part.offset != v.offset) rec.copy(part, v);
+}
 
 }  // namespace vkdba

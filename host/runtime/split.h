@@ -15,6 +15,8 @@
 
 namespace vkdba {
 
+class Recorder;
+
 // The bytes one binding may span on this device: the storage-buffer range and what an R32F
 // texel buffer can address, whichever is less (Device::set_binding_limit lowers both).
 uint64_t binding_limit(const Device& dev);
@@ -30,6 +32,15 @@ int64_t items_per_part(const Device& dev, int64_t n, const std::vector<uint64_t>
 Tensor batch_slice(const Tensor& t, int64_t n0, int64_t n);
 // Elements [e0, e0 + n) of t, flattened (a view).
 Tensor flat_slice(const Tensor& t, int64_t e0, int64_t n);
+
+// Whether a view starting at t's offset may be bound (storage and texel alignment).
+bool bindable(const Device& dev, const Tensor& t);
+// Slices of small tensors whose items are not a multiple of the binding alignment (the [B,3,3]
+// intrinsics, per-image partial sums): the view itself where its start may be bound, else a
+// compact copy (read_slice) or a fresh tensor that put_slice copies back into the view.
+Tensor read_slice(Recorder& rec, const Tensor& t, int64_t n0, int64_t n);
+Tensor write_slice(Recorder& rec, const Tensor& t, int64_t n0, int64_t n);
+void put_slice(Recorder& rec, const Tensor& part, const Tensor& t, int64_t n0, int64_t n);
 
 // Runs body(n0, n) over parts of the batch (dim 0 of every tensor in ts, all the same) and
 // returns true, or returns false without calling it when everything fits in one dispatch.
