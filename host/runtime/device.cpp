@@ -56,11 +56,8 @@ static int type_rank(VkPhysicalDeviceType t) {
   }
 }
 
-Device::Device(const DeviceOptions& opts) {
-  validation_ = opts.validation || env_on("VKDBA_VALIDATION");
-  const bool want_profiling = opts.profiling || env_on("VKDBA_PROFILE");
-
-  // Instance, with the validation layer when asked for and installed.
+// The instance, with the validation layer when asked for and installed.
+void Device::create_instance(const DeviceOptions& opts) {
   uint32_t nl = 0;
   vkEnumerateInstanceLayerProperties(&nl, nullptr);
   std::vector<VkLayerProperties> layers(nl);
@@ -101,8 +98,10 @@ Device::Device(const DeviceOptions& opts) {
     mci.pUserData = this;
     if (create) VK_CHECK(create(instance_, &mci, nullptr, &messenger_));
   }
+}
 
-  // Physical device: by $VKDBA_DEVICE / option (index or name substring), else by type rank.
+// By $VKDBA_DEVICE / the option (index or name substring), else by type rank.
+void Device::pick_physical_device(const DeviceOptions& opts) {
   uint32_t np = 0;
   VK_CHECK(vkEnumeratePhysicalDevices(instance_, &np, nullptr));
   if (np == 0) fail("no Vulkan device found: install a GPU driver or mesa-vulkan-drivers (lavapipe)");
@@ -134,14 +133,17 @@ Device::Device(const DeviceOptions& opts) {
       if (type_rank(props[i].deviceType) < type_rank(props[chosen].deviceType)) chosen = static_cast<int>(i);
   }
   phys_ = phys[chosen];
-  const VkPhysicalDeviceProperties& p = props[chosen];
+}
 
+// The chosen device's properties and limits, and a queue family with compute.
+void Device::read_device_info() {
   VkPhysicalDeviceDriverProperties drv{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_DRIVER_PROPERTIES};
   VkPhysicalDeviceSubgroupProperties sg{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SUBGROUP_PROPERTIES};
   sg.pNext = &drv;
   VkPhysicalDeviceProperties2 p2{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
   p2.pNext = &sg;
   vkGetPhysicalDeviceProperties2(phys_, &p2);
+  const VkPhysicalDeviceProperties& p = p2.properties;
   info_.name = p.deviceName;
   info_.driver = std::string(drv.driverName) + " " + drv.driverInfo;
   info_.type = type_name(p.deviceType);
@@ -188,7 +190,10 @@ Device::Device(const DeviceOptions& opts) {
   if (fam < 0) fail("device ", info_.name, " has no compute queue");
   family_ = static_cast<uint32_t>(fam);
   info_.timestamps = qf[family_].timestampValidBits > 0 && p.limits.timestampComputeAndGraphics;
+}
 
+// The logical device with the extensions and features the shaders use, and its queue.
+void Device::create_logical_device() {
   uint32_t ne = 0;
   vkEnumerateDeviceExtensionProperties(phys_, nullptr, &ne, nullptr);
   std::vector<VkExtensionProperties> exts(ne);
@@ -242,12 +247,9 @@ Device::Device(const DeviceOptions& opts) {
   vkGetDeviceQueue(dev_, family_, 0, &queue_);
   push_descriptor = reinterpret_cast<PFN_vkCmdPushDescriptorSetKHR>(vkGetDeviceProcAddr(dev_, "vkCmdPushDescriptorSetKHR"));
   if (!push_descriptor) fail("vkCmdPushDescriptorSetKHR not found on ", info_.name);
+}
 
-  VkCommandPoolCreateInfo pci{VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};
-  pci.flags = VK_COMMAND_POOL_CREATE_RESET_COMMAND_BUFFER_BIT;
-  pci.queueFamilyIndex = family_;
-  VK_CHECK(vkCreateCommandPool(dev_, &pci, nullptr, &pool_));
-
+void Device::choose_memory() {
   vkGetPhysicalDeviceMemoryProperties(phys_, &mem_);
   // Host-visible tensors when some device-local, host-visible heap is large (>= 1 GiB).
   host_visible_ = false;
@@ -259,6 +261,20 @@ Device::Device(const DeviceOptions& opts) {
   if (info_.is_cpu) host_visible_ = true;
   // Exercises the discrete-GPU path (device-local memory, staging copies) on any device.
   if (env_on("VKDBA_FORCE_STAGING")) host_visible_ = false;
+}
+
+Device::Device(const DeviceOptions& opts) {
+  validation_ = opts.validation || env_on("VKDBA_VALIDATION");
+  const bool want_profiling = opts.profiling || env_on("VKDBA_PROFILE");
+  create_instance(opts);
+  pick_physical_device(opts);
+  read_device_info();
+  create_logical_device();
+  VkCommandPoolCreateInfo pci{VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};
+  pci.flags = VK_COMMAND_POOL_CREATE_RESET_COMMAND_BUFFER_BIT;
+  pci.queueFamilyIndex = family_;
+  VK_CHECK(vkCreateCommandPool(dev_, &pci, nullptr, &pool_));
+  choose_memory();
 
   profiler_ = std::make_unique<Profiler>();
   profiling_ = want_profiling && info_.timestamps;

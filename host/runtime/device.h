@@ -90,6 +90,13 @@ class Device {
   PFN_vkCmdPushDescriptorSetKHR push_descriptor = nullptr;
 
  private:
+  // The constructor's steps, in order.
+  void create_instance(const DeviceOptions& opts);
+  void pick_physical_device(const DeviceOptions& opts);
+  void read_device_info();
+  void create_logical_device();
+  void choose_memory();
+
   DeviceInfo info_;
   VkInstance instance_ = VK_NULL_HANDLE;
   VkDebugUtilsMessengerEXT messenger_ = VK_NULL_HANDLE;
