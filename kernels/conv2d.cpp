@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <optional>
 
 namespace vkdba::ops {
 
@@ -163,28 +164,43 @@ struct Place { int oy0, oys, ox0, oxs, yh, yw, iy0, ky0, wkh; };
 // The input gradient reading the weight [K, C, FKH, FKW] itself (WDIRECT): GEMM tap (ky, kx) is
 // source tap (wy0 - ws*ky, wx0 - ws*kx).
 struct WDirect { int fkh, fkw, wy0, wx0, ws; };
+// Every argument of one GEMM: the operands, the output grid and staged input size, the kernel
+// taps, tiles and mode; `dx`, `pado` in mode 2; `place` unset: the whole grid at the origin.
+struct Gemm {
+  Tensor xp, wt, bias, y;  // bias: undefined for none
+  int N, R, M, OH, OW, Hp, Wp4, KH, KW, S;
+  GemmTiles t;
+  uint32_t mode;
+  double flops;
+  std::string lbl;
+  Tensor dx{};
+  int pado = 0;
+  std::optional<Place> place{};
+  int splits = 1;
+  const WDirect* wd = nullptr;
+};
 bool texel_ok(const Device& dev, const Tensor& t);
-void gemm(Recorder& rec, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y, int N, int R, int M,
-          int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t, uint32_t mode, double flops,
-          const std::string& lbl, const Tensor* dx = nullptr, int pado = 0, const Place* place = nullptr, int splits = 1,
-          const WDirect* wd = nullptr) {
-  const int Mp4 = int(ceil_div(M, t.tm) * t.tm / 4);  // the weight's rows, padded to whole tiles
-  const Place pl = place ? *place : Place{0, 1, 0, 1, OH, OW, 0, 0, KH};
-  const int RC = (R + splits - 1) / splits;  // input channels per split (workgroup z)
+void gemm(Recorder& rec, const Gemm& a) {
+  const GemmTiles& t = a.t;
+  const WDirect* wd = a.wd;
+  const bool bias = a.bias.defined();
+  const int Mp4 = int(ceil_div(a.M, t.tm) * t.tm / 4);  // the weight's rows, padded to whole tiles
+  const Place pl = a.place ? *a.place : Place{0, 1, 0, 1, a.OH, a.OW, 0, 0, a.KH};
+  const int RC = (a.R + a.splits - 1) / a.splits;  // input channels per split (workgroup z)
   struct { int N, R, M, OH, OW, Hp, Wp4, Mp4, XT, OY0, OYS, OX0, OXS, YH, YW, IY0, KY0, WKH, RC; } pc{
-      N, R, M, OH, OW, Hp, Wp4, Mp4, t.xt, pl.oy0, pl.oys, pl.ox0, pl.oxs, pl.yh, pl.yw, pl.iy0, pl.ky0, pl.wkh, RC};
-  Groups grid{ceil_div(uint64_t(N) * OH * t.xt, t.wg), ceil_div(M, t.tm), uint32_t((R + RC - 1) / RC)};
-  const Tensor& old = mode == 2 ? *dx : y;
-  const bool oldtex = mode != 0 && texel_ok(rec.device(), old);
+      a.N, a.R, a.M, a.OH, a.OW, a.Hp, a.Wp4, Mp4, t.xt, pl.oy0, pl.oys, pl.ox0, pl.oxs, pl.yh, pl.yw, pl.iy0, pl.ky0, pl.wkh, RC};
+  Groups grid{ceil_div(uint64_t(a.N) * a.OH * t.xt, t.wg), ceil_div(a.M, t.tm), uint32_t((a.R + RC - 1) / RC)};
+  const Tensor& old = a.mode == 2 ? a.dx : a.y;
+  const bool oldtex = a.mode != 0 && texel_ok(rec.device(), old);
   // Binding 4 is only written in mode 2; otherwise it is bound to the bias/weight (read-only).
   rec.dispatch("conv2d_gemm",
-               {texel4(xp), texel4(wt), texel(bias ? *bias : wt), mode == 1 ? inout(y) : out(y),
-                mode == 2 ? inout(*dx) : in(bias ? *bias : wt), texel(oldtex ? old : wt)},
+               {texel4(a.xp), texel4(a.wt), texel(bias ? a.bias : a.wt), a.mode == 1 ? inout(a.y) : out(a.y),
+                a.mode == 2 ? inout(a.dx) : in(bias ? a.bias : a.wt), texel(oldtex ? old : a.wt)},
                pc, grid,
-               {t.wg, t.tm, t.tn, uint32_t(KH), uint32_t(KW), uint32_t(S), bias ? 1u : 0u, mode, uint32_t(pado),
+               {t.wg, t.tm, t.tn, uint32_t(a.KH), uint32_t(a.KW), uint32_t(a.S), bias ? 1u : 0u, a.mode, uint32_t(a.pado),
                 wd ? (wd->ws == 0 ? 2u : 1u) : 0u, uint32_t(wd ? wd->fkh : 1), uint32_t(wd ? wd->fkw : 1), uint32_t(wd ? wd->wy0 : 0),
                 uint32_t(wd ? wd->wx0 : 0), uint32_t(wd ? wd->ws : 1), oldtex ? 1u : 0u},
-               {flops, 4.0 * (xp.numel() + wt.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
+               {a.flops, 4.0 * (a.xp.numel() + a.wt.numel() + (a.mode == 1 ? 2 : 1) * a.y.numel()), a.lbl});
 }
 
 // Split-K: the GEMM's reduction over R input channels split over workgroups (z), partial
@@ -205,23 +221,25 @@ int gemm_splits(const Device& dev, const GemmTiles& t, int N, int OH, int M, int
 
 // gemm() in mode 0 (y = conv + bias) or 1 (y += conv) with the reduction split when
 // gemm_splits() asks for it.
-void gemm_split(Recorder& rec, Arena* arena, const Tensor& xp, const Tensor& wt, const Tensor* bias, const Tensor& y,
-                int N, int R, int M, int OH, int OW, int Hp, int Wp4, int KH, int KW, int S, const GemmTiles& t,
-                uint32_t mode, double flops, const std::string& lbl, const WDirect* wd = nullptr) {
-  int splits = gemm_splits(rec.device(), t, N, OH, M, R, KH, KW);
+void gemm_split(Recorder& rec, Arena* arena, const Gemm& a) {
+  int splits = gemm_splits(rec.device(), a.t, a.N, a.OH, a.M, a.R, a.KH, a.KW);
+  const int R = a.R;
   if (splits > 1) splits = (R + (R + splits - 1) / splits - 1) / ((R + splits - 1) / splits);  // no empty split
   if (splits <= 1) {
-    gemm(rec, xp, wt, bias, y, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, mode, flops, lbl, nullptr, 0, nullptr, 1, wd);
+    gemm(rec, a);
     return;
   }
-  if (wd && wd->ws == 0) fail("conv2d: the in-place forward weight cannot split its reduction");
+  if (a.wd && a.wd->ws == 0) fail("conv2d: the in-place forward weight cannot split its reduction");
+  const Tensor& y = a.y;
+  const bool bias = a.bias.defined();
   Tensor part = temp(rec, arena, {int64_t(splits), y.numel()}, "conv2d.gemm_partials");
-  gemm(rec, xp, wt, nullptr, part, N, R, M, OH, OW, Hp, Wp4, KH, KW, S, t, 0, flops, lbl, nullptr, 0, nullptr, splits,
-       wd);
-  struct { uint32_t n, splits, plane, M; } pr{uint32_t(y.numel()), uint32_t(splits), uint32_t(OH * OW), uint32_t(M)};
-  rec.dispatch("conv2d_splitk_reduce", {texel(part), texel(bias ? *bias : part), mode == 1 ? inout(y) : out(y)}, pr,
-               groups_1d(rec.device(), y.numel(), 256), {mode == 1 ? 1u : 0u, bias ? 1u : 0u},
-               {double(part.numel()), 4.0 * (part.numel() + (mode == 1 ? 2 : 1) * y.numel()), lbl});
+  Gemm p = a;
+  p.bias = Tensor{}, p.y = part, p.mode = 0, p.splits = splits;
+  gemm(rec, p);
+  struct { uint32_t n, splits, plane, M; } pr{uint32_t(y.numel()), uint32_t(splits), uint32_t(a.OH * a.OW), uint32_t(a.M)};
+  rec.dispatch("conv2d_splitk_reduce", {texel(part), texel(bias ? a.bias : part), a.mode == 1 ? inout(y) : out(y)}, pr,
+               groups_1d(rec.device(), y.numel(), 256), {a.mode == 1 ? 1u : 0u, bias ? 1u : 0u},
+               {double(part.numel()), 4.0 * (part.numel() + (a.mode == 1 ? 2 : 1) * y.numel()), a.lbl});
 }
 
 // Whether t can be bound as a texel buffer (the accumulating kernels then read its old values as
@@ -275,132 +293,141 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
                       (g_force_in_place || (rec.device().info().is_cpu && P < 512));
   const WDirect wd{g.KH, g.KW, 0, 0, 0};
   Tensor wt = direct ? w : transpose_weight(rec, nullptr, w, g, false, int(ceil_div(g.K, t.tm) * t.tm), lbl);
-  gemm_split(rec, nullptr, xp, wt, bias.defined() ? &bias : nullptr, y, g.N, g.C, g.K, g.OH, g.OW, Hp, Wp4, g.KH, g.KW,
-             g.S, t, 0, flops, lbl, direct ? &wd : nullptr);
+  gemm_split(rec, nullptr, {.xp = xp, .wt = wt, .bias = bias, .y = y, .N = g.N, .R = g.C, .M = g.K, .OH = g.OH, .OW = g.OW,
+                            .Hp = Hp, .Wp4 = Wp4, .KH = g.KH, .KW = g.KW, .S = g.S, .t = t, .mode = 0, .flops = flops,
+                            .lbl = lbl, .wd = direct ? &wd : nullptr});
 }
 
-void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tensor& dy, const Tensor& dx,
-                     const Tensor& dw, const Tensor& db, const Conv2dParams& p, Arena* arena) {
-  Geometry g = geometry(x.shape, w.shape, p);
-  expect_shape("output gradient", dy, {g.N, g.K, g.OH, g.OW});
-  const uint64_t P = uint64_t(g.N) * g.OH * g.OW;
-  const double flops = 2.0 * P * g.K * g.C * g.KH * g.KW;
-  const uint32_t refl = g.reflect ? 1u : 0u;
-  const std::string lbl = label(g);
-  // Over the binding limit: parts of the batch, each adding its share to dw and db.
-  if (dx.defined()) expect_shape("input gradient", dx, x.shape);
-  if (split_batch(rec.device(), {&x, &dy, &dx}, "conv2d backward " + lbl, [&](int64_t n0, int64_t n) {
-        conv2d_backward(rec, batch_slice(x, n0, n), w, batch_slice(dy, n0, n),
-                        dx.defined() ? batch_slice(dx, n0, n) : Tensor{}, dw, db, p, arena);
-      }, staged_bytes_per_item(g)))
-    return;
+namespace {
 
-  if (dx.defined()) {
-    expect_shape("input gradient", dx, x.shape);
-    const int GH = g.reflect ? g.H + 2 * g.pad : g.H, GW = g.reflect ? g.W + 2 * g.pad : g.W;
-    Tensor gpad = g.reflect ? temp(rec, arena, {g.N, g.C, GH, GW}, "conv2d.dx_padded") : dx;
-    const bool gemm_path = g.S == 1 && g.KH == g.KW;
-    // Strided, zero padding: each of the S x S phases of dx (input pixels whose padded
-    // coordinate is (ry, rx) mod S) is a stride-1 convolution of dy with a Ty x Tx sub-kernel,
-    // run through the same GEMM (4 dispatches for S = 2) instead of the scalar-fetch gather.
-    const bool phase_path = g.S > 1 && !g.reflect && g.S <= 2;
-    const bool direct = weight_direct(rec.device(), w, g);
-    if (phase_path) {
-      struct Ph { Phase ph; int iy0, ix0, Ha, Wa, pady, padx; GemmTiles t; int Ws4; };
-      std::vector<Ph> phs;
-      int Hs = 1, Ws4 = 1;
-      for (int ry = 0; ry < g.S; ++ry)
-        for (int rx = 0; rx < g.S; ++rx) {
-          Ph q{};
-          q.ph = {ry, rx, (g.KH - ry + g.S - 1) / g.S, (g.KW - rx + g.S - 1) / g.S};
-          // The phase's input pixels: iy = iy0 + S*a (a < Ha); (iy + pad - ry) / S = u0 + a.
-          q.iy0 = ((ry - g.pad) % g.S + g.S) % g.S, q.ix0 = ((rx - g.pad) % g.S + g.S) % g.S;
-          q.Ha = q.iy0 < g.H ? (g.H - q.iy0 + g.S - 1) / g.S : 0;
-          q.Wa = q.ix0 < g.W ? (g.W - q.ix0 + g.S - 1) / g.S : 0;
-          if (q.ph.Ty < 1 || q.ph.Tx < 1 || q.Ha < 1 || q.Wa < 1) continue;  // no tap reaches this phase
-          // dy staged so that GEMM cell (a, b) tap (i, j) reads dy[u0 + a - (T-1) + i]: zero
-          // outside dy; the offset T-1-u0 may be negative (the copy starts inside dy).
-          q.pady = q.ph.Ty - 1 - (q.iy0 + g.pad - ry) / g.S;
-          q.padx = q.ph.Tx - 1 - (q.ix0 + g.pad - rx) / g.S;
-          q.t = gemm_tiles(rec.device(), g.N * q.Ha, q.Wa, g.C, q.ph.Tx);
-          q.Ws4 = gemm_width4(q.t, 1, q.ph.Tx);
-          Hs = std::max(Hs, q.Ha + q.ph.Ty - 1), Ws4 = std::max(Ws4, q.Ws4);
-          phs.push_back(q);
-        }
-      // The offsets agree across phases for every kernel tried (they are ceil((K - pad - 1) / S)
-      // rounded alike); one staged dy then serves all phases.
-      Tensor shared;
-      for (const Ph& q : phs) {
-        const bool same = q.pady == phs[0].pady && q.padx == phs[0].padx;
-        Tensor dyp = same && shared.defined() ? shared
-                     : stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, q.pady, false, same ? Hs : q.Ha + q.ph.Ty - 1,
-                             same ? Ws4 : q.Ws4, "conv2d.dy_phase", lbl, q.padx);
-        if (same) shared = dyp;
-        const int hs = same ? Hs : q.Ha + q.ph.Ty - 1, ws4 = same ? Ws4 : q.Ws4;
-        const WDirect wd{g.KH, g.KW, q.ph.ry + g.S * (q.ph.Ty - 1), q.ph.rx + g.S * (q.ph.Tx - 1), g.S};
-        Tensor wt = direct ? w : transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, q.t.tm) * q.t.tm), lbl, &q.ph);
-        const Place pl{q.iy0, g.S, q.ix0, g.S, g.H, g.W, 0, 0, q.ph.Ty};
-        const double f = 2.0 * g.N * q.Ha * q.Wa * g.C * g.K * q.ph.Ty * q.ph.Tx;
-        gemm(rec, dyp, wt, nullptr, dx, g.N, g.K, g.C, q.Ha, q.Wa, hs, ws4, q.ph.Ty, q.ph.Tx, 1, q.t, 1, f, lbl, nullptr, 0,
-             &pl, 1, direct ? &wd : nullptr);
-      }
-    } else if (gemm_path) {
-      // Stride 1: the input gradient (over the padded grid for reflection) is the convolution of
-      // dy, zero-padded by KH-1-pad (KH-1 for the padded grid), with the kernel rotated by 180
-      // degrees and its channel roles swapped: the same GEMM as the forward.
-      const int dpad = g.reflect ? g.KH - 1 : g.KH - 1 - g.pad;
-      GemmTiles t = gemm_tiles(rec.device(), g.N * GH, GW, g.C, g.KW);
-      const int Hp = g.OH + 2 * dpad;
-      const int Wp4 = std::max(gemm_width4(t, 1, g.KW), (g.OW + 2 * dpad + 3) / 4);
-      Tensor dyp = stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, dpad, false, Hp, Wp4, "conv2d.dy_padded", lbl);
-      Tensor wt = direct ? w : transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, t.tm) * t.tm), lbl);
-      // Kernel rows KY0.. of the flipped kernel: source rows KH-1-KY0 downwards.
-      const WDirect wd0{g.KH, g.KW, g.KH - 1, g.KW - 1, 1}, wd2{g.KH, g.KW, 0, g.KW - 1, 1};
-      const WDirect* d0 = direct ? &wd0 : nullptr;
-      if (g.reflect && g.pad == 1 && g.KH == 3) {
-        // The padded grid's outer rows read only the one kernel row that meets dy (the rest is
-        // its zero padding): run them with that row alone, the image rows with all three.
-        const double fr = 2.0 * g.N * g.K * g.C * g.KW * GW;
-        const GemmTiles t1 = gemm_tiles(rec.device(), g.N, GW, g.C, g.KW);  // same tile, narrower group
-        const Place mid{1, 1, 0, 1, GH, GW, 1, 0, 3}, top{0, 1, 0, 1, GH, GW, 2, 2, 3},
-            bot{GH - 1, 1, 0, 1, GH, GW, GH - 1, 0, 3};
-        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, g.H, GW, Hp, Wp4, 3, g.KW, 1, t, 2, flops, lbl, &dx, 1, &mid, 1, d0);
-        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &top, 1,
-             direct ? &wd2 : nullptr);
-        gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, 1, GW, Hp, Wp4, 1, g.KW, 1, t1, 2, fr, lbl, &dx, 1, &bot, 1, d0);
-      } else {
-        if (g.reflect)
-          gemm(rec, dyp, wt, nullptr, gpad, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 2, flops, lbl, &dx, g.pad,
-               nullptr, 1, d0);
-        else
-          gemm_split(rec, arena, dyp, wt, nullptr, dx, g.N, g.K, g.C, GH, GW, Hp, Wp4, g.KH, g.KW, 1, t, 1, flops, lbl, d0);
-      }
-    } else {
-      // The largest phase has ceil(G/S) rows and columns.
-      const uint64_t Pmax = uint64_t(g.N) * ((GH + g.S - 1) / g.S) * ((GW + g.S - 1) / g.S);
-      Tiles t = tiles(rec.device(), Pmax, g.C);
-      t.tm = std::max<uint32_t>(4, t.tm);  // whole vec4s of the flipped weight
-      const int Mp = int(ceil_div(g.C, t.tm) * t.tm);
-      Tensor wt = transpose_weight(rec, arena, w, g, true, Mp, lbl);
-      struct { int N, C, H, W, K, OH, OW, Mp4; } pc{g.N, g.C, g.H, g.W, g.K, g.OH, g.OW, Mp / 4};
-      Groups grid{ceil_div(Pmax, t.wg * t.tn), ceil_div(g.C, t.tm), uint32_t(g.S * g.S)};
-      std::vector<uint32_t> spec{t.wg, t.tm, t.tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), uint32_t(g.pad), refl};
-      Cost cost{flops, 4.0 * (dy.numel() + w.numel() + 2 * dx.numel()), lbl};
-      rec.dispatch("conv2d_bwd_input", {texel(dy), texel4(wt), g.reflect ? out(gpad) : inout(dx)}, pc, grid, spec, cost);
+// The input gradient of a stride-2 convolution with zero padding, phase by phase.
+void input_gradient_phases(Recorder& rec, Arena* arena, const Tensor& w, const Tensor& dy, const Tensor& dx,
+                           const Geometry& g, bool direct, const std::string& lbl) {
+  struct Ph { Phase ph; int iy0, ix0, Ha, Wa, pady, padx; GemmTiles t; int Ws4; };
+  std::vector<Ph> phs;
+  int Hs = 1, Ws4 = 1;
+  for (int ry = 0; ry < g.S; ++ry)
+    for (int rx = 0; rx < g.S; ++rx) {
+      Ph q{};
+      q.ph = {ry, rx, (g.KH - ry + g.S - 1) / g.S, (g.KW - rx + g.S - 1) / g.S};
+      // The phase's input pixels: iy = iy0 + S*a (a < Ha); (iy + pad - ry) / S = u0 + a.
+      q.iy0 = ((ry - g.pad) % g.S + g.S) % g.S, q.ix0 = ((rx - g.pad) % g.S + g.S) % g.S;
+      q.Ha = q.iy0 < g.H ? (g.H - q.iy0 + g.S - 1) / g.S : 0;
+      q.Wa = q.ix0 < g.W ? (g.W - q.ix0 + g.S - 1) / g.S : 0;
+      if (q.ph.Ty < 1 || q.ph.Tx < 1 || q.Ha < 1 || q.Wa < 1) continue;  // no tap reaches this phase
+      // dy staged so that GEMM cell (a, b) tap (i, j) reads dy[u0 + a - (T-1) + i]: zero
+      // outside dy; the offset T-1-u0 may be negative (the copy starts inside dy).
+      q.pady = q.ph.Ty - 1 - (q.iy0 + g.pad - ry) / g.S;
+      q.padx = q.ph.Tx - 1 - (q.ix0 + g.pad - rx) / g.S;
+      q.t = gemm_tiles(rec.device(), g.N * q.Ha, q.Wa, g.C, q.ph.Tx);
+      q.Ws4 = gemm_width4(q.t, 1, q.ph.Tx);
+      Hs = std::max(Hs, q.Ha + q.ph.Ty - 1), Ws4 = std::max(Ws4, q.Ws4);
+      phs.push_back(q);
     }
-    if (g.reflect && !phase_path) {
-      // The gemm path left only the border cells to fold: visit the pad+1 frame of the image.
-      const bool all = !gemm_path;
-      const int BY = all ? g.H : std::min(g.H, 2 * (g.pad + 1)), BX = all ? g.W : std::min(g.W, 2 * (g.pad + 1));
-      struct { int NC, H, W, pad, BY, BX, interior; } pf{g.N * g.C, g.H, g.W, g.pad, BY, BX, all ? 1 : 0};
-      const uint64_t n = uint64_t(g.N) * g.C * (uint64_t(g.H) * BX + uint64_t(BY) * (g.W - BX));
-      const bool oldtex = texel_ok(rec.device(), dx);
-      rec.dispatch("conv2d_bwd_fold", {texel(gpad), inout(dx), texel(oldtex ? dx : gpad)}, pf,
-                   groups_1d(rec.device(), n, 256), {oldtex ? 1u : 0u},
-                   {0, 4.0 * 3 * n, lbl});
-    }
+  // The offsets agree across phases for every kernel tried (they are ceil((K - pad - 1) / S)
+  // rounded alike); one staged dy then serves all phases.
+  Tensor shared;
+  for (const Ph& q : phs) {
+    const bool same = q.pady == phs[0].pady && q.padx == phs[0].padx;
+    Tensor dyp = same && shared.defined() ? shared
+                 : stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, q.pady, false, same ? Hs : q.Ha + q.ph.Ty - 1,
+                         same ? Ws4 : q.Ws4, "conv2d.dy_phase", lbl, q.padx);
+    if (same) shared = dyp;
+    const int hs = same ? Hs : q.Ha + q.ph.Ty - 1, ws4 = same ? Ws4 : q.Ws4;
+    const WDirect wd{g.KH, g.KW, q.ph.ry + g.S * (q.ph.Ty - 1), q.ph.rx + g.S * (q.ph.Tx - 1), g.S};
+    Tensor wt = direct ? w : transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, q.t.tm) * q.t.tm), lbl, &q.ph);
+    const Place pl{q.iy0, g.S, q.ix0, g.S, g.H, g.W, 0, 0, q.ph.Ty};
+    const double f = 2.0 * g.N * q.Ha * q.Wa * g.C * g.K * q.ph.Ty * q.ph.Tx;
+    gemm(rec, {.xp = dyp, .wt = wt, .y = dx, .N = g.N, .R = g.K, .M = g.C, .OH = q.Ha, .OW = q.Wa, .Hp = hs, .Wp4 = ws4,
+               .KH = q.ph.Ty, .KW = q.ph.Tx, .S = 1, .t = q.t, .mode = 1, .flops = f, .lbl = lbl, .place = pl,
+               .wd = direct ? &wd : nullptr});
   }
+}
 
+// dx += the input gradient (dx is written whole where padding reflects).
+void input_gradient(Recorder& rec, Arena* arena, const Tensor& w, const Tensor& dy, const Tensor& dx, const Geometry& g,
+                    double flops, const std::string& lbl) {
+  const uint32_t refl = g.reflect ? 1u : 0u;
+  const int GH = g.reflect ? g.H + 2 * g.pad : g.H, GW = g.reflect ? g.W + 2 * g.pad : g.W;
+  Tensor gpad = g.reflect ? temp(rec, arena, {g.N, g.C, GH, GW}, "conv2d.dx_padded") : dx;
+  const bool gemm_path = g.S == 1 && g.KH == g.KW;
+  // Strided, zero padding: each of the S x S phases of dx (input pixels whose padded
+  // coordinate is (ry, rx) mod S) is a stride-1 convolution of dy with a Ty x Tx sub-kernel,
+  // run through the same GEMM (4 dispatches for S = 2) instead of the scalar-fetch gather.
+  const bool phase_path = g.S > 1 && !g.reflect && g.S <= 2;
+  const bool direct = weight_direct(rec.device(), w, g);
+  if (phase_path) {
+    input_gradient_phases(rec, arena, w, dy, dx, g, direct, lbl);
+  } else if (gemm_path) {
+    // Stride 1: the input gradient (over the padded grid for reflection) is the convolution of
+    // dy, zero-padded by KH-1-pad (KH-1 for the padded grid), with the kernel rotated by 180
+    // degrees and its channel roles swapped: the same GEMM as the forward.
+    const int dpad = g.reflect ? g.KH - 1 : g.KH - 1 - g.pad;
+    GemmTiles t = gemm_tiles(rec.device(), g.N * GH, GW, g.C, g.KW);
+    const int Hp = g.OH + 2 * dpad;
+    const int Wp4 = std::max(gemm_width4(t, 1, g.KW), (g.OW + 2 * dpad + 3) / 4);
+    Tensor dyp = stage(rec, arena, dy, g.N * g.K, g.OH, g.OW, dpad, false, Hp, Wp4, "conv2d.dy_padded", lbl);
+    Tensor wt = direct ? w : transpose_weight(rec, arena, w, g, true, int(ceil_div(g.C, t.tm) * t.tm), lbl);
+    // Kernel rows KY0.. of the flipped kernel: source rows KH-1-KY0 downwards.
+    const WDirect wd0{g.KH, g.KW, g.KH - 1, g.KW - 1, 1}, wd2{g.KH, g.KW, 0, g.KW - 1, 1};
+    const WDirect* d0 = direct ? &wd0 : nullptr;
+    if (g.reflect && g.pad == 1 && g.KH == 3) {
+      // The padded grid's outer rows read only the one kernel row that meets dy (the rest is
+      // its zero padding): run them with that row alone, the image rows with all three.
+      const double fr = 2.0 * g.N * g.K * g.C * g.KW * GW;
+      const GemmTiles t1 = gemm_tiles(rec.device(), g.N, GW, g.C, g.KW);  // same tile, narrower group
+      const Place mid{1, 1, 0, 1, GH, GW, 1, 0, 3}, top{0, 1, 0, 1, GH, GW, 2, 2, 3},
+          bot{GH - 1, 1, 0, 1, GH, GW, GH - 1, 0, 3};
+      const Gemm rows{.xp = dyp, .wt = wt, .y = gpad, .N = g.N, .R = g.K, .M = g.C, .OH = 1, .OW = GW, .Hp = Hp, .Wp4 = Wp4,
+                      .KH = 1, .KW = g.KW, .S = 1, .t = t1, .mode = 2, .flops = fr, .lbl = lbl, .dx = dx, .pado = 1};
+      Gemm a = rows;
+      a.OH = g.H, a.KH = 3, a.t = t, a.flops = flops, a.place = mid, a.wd = d0;
+      gemm(rec, a);
+      a = rows;
+      a.place = top, a.wd = direct ? &wd2 : nullptr;
+      gemm(rec, a);
+      a = rows;
+      a.place = bot, a.wd = d0;
+      gemm(rec, a);
+    } else {
+      Gemm a{.xp = dyp, .wt = wt, .y = dx, .N = g.N, .R = g.K, .M = g.C, .OH = GH, .OW = GW, .Hp = Hp, .Wp4 = Wp4,
+             .KH = g.KH, .KW = g.KW, .S = 1, .t = t, .mode = 1, .flops = flops, .lbl = lbl, .wd = d0};
+      if (g.reflect) {
+        a.y = gpad, a.mode = 2, a.dx = dx, a.pado = g.pad;
+        gemm(rec, a);
+      } else {
+        gemm_split(rec, arena, a);
+      }
+    }
+  } else {
+    // The largest phase has ceil(G/S) rows and columns.
+    const uint64_t Pmax = uint64_t(g.N) * ((GH + g.S - 1) / g.S) * ((GW + g.S - 1) / g.S);
+    Tiles t = tiles(rec.device(), Pmax, g.C);
+    t.tm = std::max<uint32_t>(4, t.tm);  // whole vec4s of the flipped weight
+    const int Mp = int(ceil_div(g.C, t.tm) * t.tm);
+    Tensor wt = transpose_weight(rec, arena, w, g, true, Mp, lbl);
+    struct { int N, C, H, W, K, OH, OW, Mp4; } pc{g.N, g.C, g.H, g.W, g.K, g.OH, g.OW, Mp / 4};
+    Groups grid{ceil_div(Pmax, t.wg * t.tn), ceil_div(g.C, t.tm), uint32_t(g.S * g.S)};
+    std::vector<uint32_t> spec{t.wg, t.tm, t.tn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(g.S), uint32_t(g.pad), refl};
+    Cost cost{flops, 4.0 * (dy.numel() + w.numel() + 2 * dx.numel()), lbl};
+    rec.dispatch("conv2d_bwd_input", {texel(dy), texel4(wt), g.reflect ? out(gpad) : inout(dx)}, pc, grid, spec, cost);
+  }
+  if (g.reflect && !phase_path) {
+    // The gemm path left only the border cells to fold: visit the pad+1 frame of the image.
+    const bool all = !gemm_path;
+    const int BY = all ? g.H : std::min(g.H, 2 * (g.pad + 1)), BX = all ? g.W : std::min(g.W, 2 * (g.pad + 1));
+    struct { int NC, H, W, pad, BY, BX, interior; } pf{g.N * g.C, g.H, g.W, g.pad, BY, BX, all ? 1 : 0};
+    const uint64_t n = uint64_t(g.N) * g.C * (uint64_t(g.H) * BX + uint64_t(BY) * (g.W - BX));
+    const bool oldtex = texel_ok(rec.device(), dx);
+    rec.dispatch("conv2d_bwd_fold", {texel(gpad), inout(dx), texel(oldtex ? dx : gpad)}, pf,
+                 groups_1d(rec.device(), n, 256), {oldtex ? 1u : 0u},
+                 {0, 4.0 * 3 * n, lbl});
+  }
+}
+
+// dw += the weight gradient.
+void weight_gradient(Recorder& rec, Arena* arena, const Tensor& x, const Tensor& w, const Tensor& dy, const Tensor& dw,
+                     const Geometry& g, double flops, const std::string& lbl) {
   const uint64_t align16 = std::max<uint64_t>(16, rec.device().info().min_texel_align);
   const uint32_t ptm = 8, ptn = 2;
   const uint64_t pthreads = uint64_t(ceil_div(g.K, ptm)) * ceil_div(g.C, ptn);
@@ -416,7 +443,7 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
     if (g.OH % r == 0 && r * g.OW <= 192 && (r * g.OW) % 4 == 0) brows = r;
   if (brows < 4 && brows != g.OH) brows = 0;
   // Chosen on lavapipe only (its register-heavy tiles are untuned on GPUs); tests force it anywhere.
-  if (dw.defined() && brows > 0 && g.KH * g.KW <= 9 &&
+  if (brows > 0 && g.KH * g.KW <= 9 &&
       ((rec.device().info().is_cpu && pthreads >= 256) || g_force_in_place) &&
       dy.offset % align16 == 0) {
     expect_shape("weight gradient", dw, w.shape);
@@ -430,7 +457,7 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
                  {64u, ptm, ptn, uint32_t(g.KH), uint32_t(g.KW), uint32_t(brows), uint32_t(g.OW), oldtex ? 1u : 0u,
                   uint32_t(g.S)},
                  {flops, 4.0 * (dy.numel() + xp.numel() + 2 * w.numel()), lbl});
-  } else if (dw.defined()) {
+  } else {
     expect_shape("weight gradient", dw, w.shape);
     // Both operands staged so they are vec4-fetchable along the pixels: x padded (as the
     // forward) and dy with its rows rounded up to 4 pixels (zeros). Each invocation holds TM
@@ -470,7 +497,30 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
                    {double(part.numel()), 4.0 * (part.numel() + 2 * w.numel()), lbl});
     }
   }
+}
 
+}  // namespace
+
+void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tensor& dy, const Tensor& dx,
+                     const Tensor& dw, const Tensor& db, const Conv2dParams& p, Arena* arena) {
+  Geometry g = geometry(x.shape, w.shape, p);
+  expect_shape("output gradient", dy, {g.N, g.K, g.OH, g.OW});
+  const uint64_t P = uint64_t(g.N) * g.OH * g.OW;
+  const double flops = 2.0 * P * g.K * g.C * g.KH * g.KW;
+  const std::string lbl = label(g);
+  // Over the binding limit: parts of the batch, each adding its share to dw and db.
+  if (dx.defined()) expect_shape("input gradient", dx, x.shape);
+  if (split_batch(rec.device(), {&x, &dy, &dx}, "conv2d backward " + lbl, [&](int64_t n0, int64_t n) {
+        conv2d_backward(rec, batch_slice(x, n0, n), w, batch_slice(dy, n0, n),
+                        dx.defined() ? batch_slice(dx, n0, n) : Tensor{}, dw, db, p, arena);
+      }, staged_bytes_per_item(g)))
+    return;
+
+  if (dx.defined()) {
+    expect_shape("input gradient", dx, x.shape);
+    input_gradient(rec, arena, w, dy, dx, g, flops, lbl);
+  }
+  if (dw.defined()) weight_gradient(rec, arena, x, w, dy, dw, g, flops, lbl);
   if (db.defined()) {
     expect_shape("bias gradient", db, {g.K});
     struct { int N, C, HW; } pb{g.N, g.K, g.OH * g.OW};
