@@ -27,6 +27,7 @@
 #include "host/data/gen/dataset.h"
 #include "host/data/image_io.h"
 #include "host/data/odometry.h"
+#include "host/train/step_inputs.h"
 #include "kernels/photometric_ref.h"
 #include "kernels/warp_ref.h"
 #include "host/eval/depth_metrics.h"
@@ -292,7 +293,7 @@ int main(int argc, char** argv) {
     loader.start_epoch(0);
     data::Batch b;
     if (!loader.next(b)) fail("the training split ", ds.train_split, " has no batch");
-    auto in = model::make_step_inputs(b, tc.model);
+    auto in = train::make_step_inputs(b, tc.model);
     if (exactpose) {
       // [B, S, 4, 4]: the sources in time order around the target, as the loader gives them.
       const int mid = b.S / 2;

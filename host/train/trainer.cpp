@@ -16,6 +16,7 @@
 #include "host/eval/depth_io.h"
 #include "host/eval/plot.h"
 #include "host/eval/report.h"
+#include "host/train/step_inputs.h"
 #include "kernels/basic.h"
 #include "kernels/gradnorm.h"
 
@@ -161,7 +162,7 @@ double Trainer::validate() {
   double sum = 0;
   int n = 0;
   while (n < cfg_.val_batches && loader.next(b)) {
-    sum += validate_batch(model::make_step_inputs(b, cfg_.model));
+    sum += validate_batch(make_step_inputs(b, cfg_.model));
     ++n;
   }
   return n ? sum / n : NAN;
@@ -331,7 +332,7 @@ TrainSummary Trainer::run() {
     for (int64_t k = 0; k < st_.batch_in_epoch; ++k)
       if (!loader.next(batch)) break;  // resuming inside an epoch: skip what was consumed
     while (!done() && loader.next(batch)) {
-      const model::StepInputs in = model::make_step_inputs(batch, cfg_.model);
+      const model::StepInputs in = make_step_inputs(batch, cfg_.model);
       if (cfg_.before_step) cfg_.before_step(st_.step + 1, params_);
       const bool profile = st_.step + 1 == cfg_.profile_step;
       if (profile) {
