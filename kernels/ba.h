@@ -15,6 +15,11 @@
 
 namespace vkdba::ops {
 
+// The damping MLP's initial parameters [BAMlpLayout(C).total] for a level of C feature
+// channels: non-negative last weights and a positive bias, so the output ReLU starts alive. In
+// double, so the reference starts from the same values unrounded (the graph stores floats).
+std::vector<double> ba_mlp_init(int C, uint64_t seed);
+
 class BALevelOp {
  public:
   BALevelOp(Device& dev, int B, int S, int C, int H, int W, const BAOptions& opts);

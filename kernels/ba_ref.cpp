@@ -579,28 +579,6 @@ void ba_mlp_backward(const Vec& P, int C, const double* m, double g_lambda, Vec&
   }
 }
 
-Vec ba_mlp_init(int C, uint64_t seed) {
-  BAMlpLayout l(C);
-  Vec P(l.total);
-  uint64_t st = seed * 0x9E3779B97F4A7C15ull + 1;
-  auto uni = [&]() {  // splitmix64 -> [0, 1)
-    uint64_t z = (st += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return static_cast<double>((z ^ (z >> 31)) >> 11) / 9007199254740992.0;
-  };
-  const double a0 = 1.0 / std::sqrt(static_cast<double>(C)), a1 = 1.0 / std::sqrt(static_cast<double>(kBAHidden));
-  for (int64_t i = 0; i < kBAHidden * C; ++i) P[l.w0 + i] = a0 * (2 * uni() - 1);
-  for (int i = 0; i < kBAHidden; ++i) P[l.b0 + i] = 0.1;
-  for (int64_t i = 0; i < kBAHidden * kBAHidden; ++i) P[l.w1 + i] = a1 * (2 * uni() - 1);
-  for (int i = 0; i < kBAHidden; ++i) P[l.b1 + i] = 0.1;
-  // Non-negative last weights and a positive bias: the pre-activation is >= the bias, so the
-  // output ReLU starts alive (lambda ~ 0.1 + lambda_min) whatever the input.
-  for (int i = 0; i < kBAHidden; ++i) P[l.w2 + i] = 0.002 * uni();
-  P[l.b2] = 0.1;
-  return P;
-}
-
 void ba_level_forward(const BALevel& lv, const Vec& mlp, const Vec& d_init, const Vec& T_init, const BAOptions& o,
                       Vec& d_out, Vec& T_out, BALevelTrace* trace) {
   const int B = lv.B, S = lv.S, N = lv.H * lv.W;

@@ -27,8 +27,6 @@ void ba_bilinear_up_adjoint(const Vec& gy, int B, int h, int w, int H, int W, Ve
 double ba_mlp_forward(const Vec& params, int C, const double* m, double lambda_min);
 // Accumulates dL/dparams and writes dL/dm (C) given dL/dlambda.
 void ba_mlp_backward(const Vec& params, int C, const double* m, double g_lambda, Vec& g_params, double* g_m);
-// Parameters that start with a positive output (so the last ReLU is not dead).
-Vec ba_mlp_init(int C, uint64_t seed);
 
 // One pyramid level of one problem.
 struct BALevel {

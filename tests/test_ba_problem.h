@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "kernels/ba.h"
 #include "kernels/ba_ref.h"
 #include "kernels/se3_ref.h"
 
@@ -210,7 +211,7 @@ inline LevelProblem make_level(int B, int S, int C, int H, int W, uint64_t seed,
   p.d_init = p.d_true;
   p.T_init = p.T_true;
   perturb(p.d_init, p.T_init, dn, rot, trans, seed + 99);
-  p.mlp = ref::ba_mlp_init(C, seed + 5);
+  p.mlp = ops::ba_mlp_init(C, seed + 5);
   return p;
 }
 
@@ -246,7 +247,7 @@ inline ref::BAProblem make_problem(int B, int S, int C, int H, int W, int levels
     }
     p.ft.push_back(ft);
     p.fs.push_back(fs);
-    p.mlp.push_back(ref::ba_mlp_init(C, seed + 5 + l));
+    p.mlp.push_back(ops::ba_mlp_init(C, seed + 5 + l));
   }
   return p;
 }

@@ -71,7 +71,7 @@ void check_level(LevelProblem& P, const BAOptions& o, double tol, bool check_mlp
 
 TEST(BARef, MlpGradient) {
   const int C = 5;
-  Vec P = ref::ba_mlp_init(C, 3);
+  Vec P = ops::ba_mlp_init(C, 3);
   Vec m = {0.3, 0.1, 0.7, 0.2, 0.05};
   EXPECT_GT(ref::ba_mlp_forward(P, C, m.data(), 0.01), 0.01 + 0.05) << "the initial MLP must output > lambda_min";
   Vec G;

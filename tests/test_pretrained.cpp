@@ -10,7 +10,7 @@
 
 #include "host/graph/graph.h"
 #include "host/model/pretrained.h"
-#include "kernels/ba_ref.h"
+#include "kernels/ba.h"
 #include "tests/support/testing.h"
 
 using namespace vkdba;
@@ -214,7 +214,7 @@ TEST(InputNorm, DefaultUnchangedAndImageNetRecorded) {
 // one is the op's own, bit for bit.
 TEST(PretrainedTools, BaMlpInitMatchesTheOp) {
   const TensorFile golden = read_safetensors(test_data("pretrained_golden.safetensors"));
-  const ref::Vec want = ref::ba_mlp_init(4, 17);
+  const std::vector<double> want = ops::ba_mlp_init(4, 17);
   const HostTensor& got = golden.get("ba_mlp_init.c4_seed17", {static_cast<int64_t>(want.size())});
   for (size_t i = 0; i < want.size(); ++i) ASSERT_EQ(got.data[i], static_cast<float>(want[i])) << "element " << i;
 }

@@ -63,7 +63,7 @@ int main(int argc, char** argv) try {
     for (size_t i = 0; i < b.size(); ++i) b[i] += 0.05f * std::sin(0.7f * i);
     ft.push_back(make_tensor(dev, {B, C, h, w}, "feat_t", a));
     fs.push_back(make_tensor(dev, {B, S, C, h, w}, "feat_s", b));
-    auto P = ref::ba_mlp_init(C, 7 + l);
+    auto P = ops::ba_mlp_init(C, 7 + l);
     mlp.push_back(make_tensor(dev, {static_cast<int64_t>(P.size())}, "mlp", std::vector<float>(P.begin(), P.end())));
     gft.push_back(make_tensor(dev, ft.back().shape, "gft"));
     gfs.push_back(make_tensor(dev, fs.back().shape, "gfs"));

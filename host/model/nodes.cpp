@@ -2,10 +2,9 @@
 
 #include <memory>
 
-#include "host/model/depth_ops.h"
 #include "kernels/ba.h"
-#include "kernels/ba_ref.h"
 #include "kernels/basic.h"
+#include "kernels/depth_map.h"
 #include "kernels/se3.h"
 #include "kernels/smoothness.h"
 #include "kernels/warp.h"
@@ -19,8 +18,8 @@ using graph::NodeSpec;
 Value disp_to_depth(Graph& g, const std::string& name, Value disp, float lo, float hi) {
   Value d = g.value(name + ".out", g.shape(disp));
   NodeSpec n{name, "disp_to_depth", {disp}, {d},
-             [=](const Ctx& c) { disp_to_depth_forward(c.rec, c.t(disp), c.t(d), lo, hi); },
-             [=](const Ctx& c) { disp_to_depth_backward(c.rec, c.t(d), c.g(d), c.g(disp), lo, hi); },
+             [=](const Ctx& c) { ops::disp_to_depth_forward(c.rec, c.t(disp), c.t(d), lo, hi); },
+             [=](const Ctx& c) { ops::disp_to_depth_backward(c.rec, c.t(d), c.g(d), c.g(disp), lo, hi); },
              std::vector<Value>{d}};
   g.add(std::move(n));
   return d;
@@ -29,8 +28,8 @@ Value disp_to_depth(Graph& g, const std::string& name, Value disp, float lo, flo
 Value mean_norm(Graph& g, const std::string& name, Value x) {
   Value y = g.value(name + ".out", g.shape(x)), m = g.value(name + ".mean", {g.shape(x)[0]});
   NodeSpec n{name, "mean_norm", {x}, {y, m},
-             [=](const Ctx& c) { mean_norm_forward(c.rec, c.t(x), c.t(y), c.t(m)); },
-             [=](const Ctx& c) { mean_norm_backward(c.rec, c.t(y), c.t(m), c.g(y), c.g(x)); },
+             [=](const Ctx& c) { ops::mean_norm_forward(c.rec, c.t(x), c.t(y), c.t(m)); },
+             [=](const Ctx& c) { ops::mean_norm_backward(c.rec, c.t(y), c.t(m), c.g(y), c.g(x)); },
              std::vector<Value>{y, m}};
   g.add(std::move(n));
   return y;
@@ -152,8 +151,8 @@ Value warp_photometric_loss(Graph& g, const std::string& name, Value target, con
 Value reciprocal(Graph& g, const std::string& name, Value x) {
   Value y = g.value(name + ".out", g.shape(x));
   NodeSpec n{name, "reciprocal", {x}, {y},
-             [=](const Ctx& c) { reciprocal_forward(c.rec, c.t(x), c.t(y)); },
-             [=](const Ctx& c) { reciprocal_backward(c.rec, c.t(y), c.g(y), c.g(x)); },
+             [=](const Ctx& c) { ops::reciprocal_forward(c.rec, c.t(x), c.t(y)); },
+             [=](const Ctx& c) { ops::reciprocal_backward(c.rec, c.t(y), c.g(y), c.g(x)); },
              std::vector<Value>{y}};
   g.add(std::move(n));
   return y;
@@ -181,7 +180,7 @@ BAOut ba_layer(Graph& g, Layers& L, const std::string& name, const std::vector<V
   std::vector<Value> mlp;
   for (size_t l = 0; l < nl; ++l) {
     const int C = static_cast<int>(g.shape(ft[l])[1]);
-    const ref::Vec init = ref::ba_mlp_init(C, seed + 17 * l);
+    const std::vector<double> init = ops::ba_mlp_init(C, seed + 17 * l);
     const std::string pname = name + ".level" + std::to_string(l + 1) + ".mlp";
     mlp.push_back(g.param(pname, {BAMlpLayout(C).total}, std::vector<float>(init.begin(), init.end())));
   }

@@ -1,6 +1,6 @@
-#include "host/model/depth_ops.h"
+#include "kernels/depth_map.h"
 
-namespace vkdba::model {
+namespace vkdba::ops {
 
 static void check_same(const char* op, const Tensor& a, const Tensor& b) {
   if (a.numel() != b.numel()) fail(op, ": tensors ", a.describe(), " and ", b.describe(), " differ in size");
@@ -10,7 +10,7 @@ void disp_to_depth_forward(Recorder& rec, const Tensor& disp, const Tensor& dept
   check_same("disp_to_depth", disp, depth);
   if (!(min_depth > 0 && max_depth > min_depth)) fail("disp_to_depth: need 0 < min_depth < max_depth, got ", min_depth, ", ", max_depth);
   struct { uint32_t n; float a, b; } p{static_cast<uint32_t>(disp.numel()), 1.0f / max_depth, 1.0f / min_depth - 1.0f / max_depth};
-  rec.dispatch("model_disp_depth", {texel(disp), out(depth)}, p, groups_1d(rec.device(), p.n, 256), {},
+  rec.dispatch("disp_to_depth", {texel(disp), out(depth)}, p, groups_1d(rec.device(), p.n, 256), {},
                {2.0 * p.n, 8.0 * p.n, shape_text(disp.shape)});
 }
 
@@ -19,7 +19,7 @@ void disp_to_depth_backward(Recorder& rec, const Tensor& depth, const Tensor& gd
   check_same("disp_to_depth backward", depth, gdepth);
   check_same("disp_to_depth backward", depth, gdisp);
   struct { uint32_t n; float a, b; } p{static_cast<uint32_t>(depth.numel()), 1.0f / max_depth, 1.0f / min_depth - 1.0f / max_depth};
-  rec.dispatch("model_disp_depth_bwd", {texel(depth), texel(gdepth), inout(gdisp)}, p,
+  rec.dispatch("disp_to_depth_bwd", {texel(depth), texel(gdepth), inout(gdisp)}, p,
                groups_1d(rec.device(), p.n, 256), {}, {4.0 * p.n, 16.0 * p.n, shape_text(depth.shape)});
 }
 
@@ -27,7 +27,7 @@ void disp_to_depth_backward(Recorder& rec, const Tensor& depth, const Tensor& gd
 void reciprocal_forward(Recorder& rec, const Tensor& x, const Tensor& y) {
   check_same("reciprocal", x, y);
   struct { uint32_t n; float a, b; } p{static_cast<uint32_t>(x.numel()), 0.0f, 1.0f};
-  rec.dispatch("model_disp_depth", {texel(x), out(y)}, p, groups_1d(rec.device(), p.n, 256), {},
+  rec.dispatch("disp_to_depth", {texel(x), out(y)}, p, groups_1d(rec.device(), p.n, 256), {},
                {1.0 * p.n, 8.0 * p.n, shape_text(x.shape)});
 }
 
@@ -35,7 +35,7 @@ void reciprocal_backward(Recorder& rec, const Tensor& y, const Tensor& gy, const
   check_same("reciprocal backward", y, gy);
   check_same("reciprocal backward", y, gx);
   struct { uint32_t n; float a, b; } p{static_cast<uint32_t>(y.numel()), 0.0f, 1.0f};
-  rec.dispatch("model_disp_depth_bwd", {texel(y), texel(gy), inout(gx)}, p, groups_1d(rec.device(), p.n, 256), {},
+  rec.dispatch("disp_to_depth_bwd", {texel(y), texel(gy), inout(gx)}, p, groups_1d(rec.device(), p.n, 256), {},
                {3.0 * p.n, 16.0 * p.n, shape_text(y.shape)});
 }
 
@@ -44,7 +44,7 @@ void mean_norm_forward(Recorder& rec, const Tensor& x, const Tensor& y, const Te
   const int64_t B = x.dim(0);
   if (mean.numel() != B) fail("mean_norm: mean tensor ", mean.describe(), " needs ", B, " elements for ", x.describe());
   uint32_t n = static_cast<uint32_t>(x.numel() / B);
-  rec.dispatch("model_mean_norm", {texel(x), out(y), out(mean)}, n, {static_cast<uint32_t>(B), 1, 1}, {},
+  rec.dispatch("mean_norm", {texel(x), out(y), out(mean)}, n, {static_cast<uint32_t>(B), 1, 1}, {},
                {2.0 * x.numel(), 12.0 * x.numel(), shape_text(x.shape)});
 }
 
@@ -53,8 +53,8 @@ void mean_norm_backward(Recorder& rec, const Tensor& y, const Tensor& mean, cons
   check_same("mean_norm backward", y, gx);
   const int64_t B = y.dim(0);
   uint32_t n = static_cast<uint32_t>(y.numel() / B);
-  rec.dispatch("model_mean_norm_bwd", {texel(y), texel(gy), texel(mean), inout(gx)}, n, {static_cast<uint32_t>(B), 1, 1}, {},
+  rec.dispatch("mean_norm_bwd", {texel(y), texel(gy), texel(mean), inout(gx)}, n, {static_cast<uint32_t>(B), 1, 1}, {},
                {4.0 * y.numel(), 16.0 * y.numel(), shape_text(y.shape)});
 }
 
-}  // namespace vkdba::model
+}  // namespace vkdba::ops

@@ -1,10 +1,11 @@
 #pragma once
-// Two small depth ops the model needs (shaders/model_*.comp): the sigmoid disparity to depth
-// map of Monodepth2, and the per-image mean normalisation the BA spec applies to the CNN depth
-// before BA and view synthesis. Backward ops ACCUMULATE.
+// The depth maps' pointwise ops (shaders/disp_to_depth.comp, shaders/mean_norm.comp): Monodepth2's
+// sigmoid disparity to depth, the reciprocal (depth <-> disparity), and the per-image mean
+// normalisation the BA layer applies to the CNN's depth before BA and view synthesis
+// (docs/ba-layer.md). kernels/depth_map_ref.h is the double reference. Backward ops ACCUMULATE.
 #include "host/runtime/runtime.h"
 
-namespace vkdba::model {
+namespace vkdba::ops {
 
 // depth = 1 / (1/max_depth + (1/min_depth - 1/max_depth) * disp); any shape.
 void disp_to_depth_forward(Recorder& rec, const Tensor& disp, const Tensor& depth, float min_depth, float max_depth);
@@ -21,4 +22,4 @@ void mean_norm_forward(Recorder& rec, const Tensor& x, const Tensor& y, const Te
 // gx += (gy - mean(gy * y)) / mean, per image.
 void mean_norm_backward(Recorder& rec, const Tensor& y, const Tensor& mean, const Tensor& gy, const Tensor& gx);
 
-}  // namespace vkdba::model
+}  // namespace vkdba::ops
