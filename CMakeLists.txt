@@ -56,6 +56,10 @@ vkdba_folder_library(vkdba_runtime DIRS host/runtime DEPS vkdba_common vkdba_sha
 vkdba_folder_library(vkdba_kernels DIRS kernels DEPS vkdba_runtime Eigen3::Eigen)
 vkdba_folder_library(vkdba_data DIRS host/data DEPS vkdba_common Eigen3::Eigen ${OpenCV_LIBS}
                      INCLUDES ${OpenCV_INCLUDE_DIRS})
+# The shipped split lists (splits/) of the tree a build came from, for a binary run elsewhere.
+set_source_files_properties(${CMAKE_SOURCE_DIR}/host/data/source.cpp PROPERTIES
+                            COMPILE_DEFINITIONS VKDBA_SOURCE_SPLITS="${CMAKE_SOURCE_DIR}/splits")
+install(DIRECTORY ${CMAKE_SOURCE_DIR}/splits DESTINATION share/vkdba)
 vkdba_folder_library(vkdba_eval DIRS host/eval DEPS vkdba_common vkdba_data Eigen3::Eigen ${OpenCV_LIBS})
 vkdba_folder_library(vkdba_model DIRS host/graph host/model host/train DEPS vkdba_kernels vkdba_data vkdba_eval)
 # The command line's option table and its checks (CLI11 parses; the model knows no flag names).

@@ -17,10 +17,12 @@
 #include <vector>
 
 #include "host/cli/command_line.h"
+#include "host/cli/dataset_setup.h"
 #include "host/data/gen/dataset.h"
 #include "host/data/intrinsics.h"
 #include "host/data/odometry.h"
 #include "host/eval/baselines.h"
+#include "host/eval/dataset_eval.h"
 #include "host/eval/drivers.h"
 #include "host/eval/infer_io.h"
 #include "host/eval/report.h"
@@ -40,13 +42,6 @@ static const char* kCommands[4][2] = {
     {"eval", "evaluate a run's checkpoint on the test split and odometry sequence; write the report"},
     {"infer", "depth maps for images, folders or videos: vkdba infer --run DIR --out DIR PATH..."}};
 
-static data::GeneratedDataset dataset(const Settings& a, const model::ModelConfig& m) {
-  // The generator reuses a dataset it wrote before with the same configuration.
-  data::GenerateConfig cfg = data::default_dataset_config(a.data, a.data_seed.value_or(a.train.seed), m.height, m.width);
-  cfg.scene.varied = a.world == "varied";
-  return data::generate_or_reuse(cfg);
-}
-
 // CV_32FC3 RGB (any size) -> planes [3,H,W] at the model's size.
 static std::vector<float> to_planes(const cv::Mat& rgb, int H, int W) {
   cv::Mat r;
@@ -62,6 +57,7 @@ static std::vector<float> to_planes(const cv::Mat& rgb, int H, int W) {
 
 struct EvalOutcome {
   eval::DepthEvalResult depth, flat, mean_depth;
+  bool has_depth = false, has_mean_depth = false;  // pose-only data (odometry) has no depth
   std::vector<eval::OdometryEvalResult> pose;
   double pose_init_ate = 0;
   double pose_network_ate = -1;  // with BA: the trained pose network alone
@@ -97,7 +93,7 @@ static eval::PosePredictor pose_predictor(model::PoseInference& net, const model
 // The model's poses (with BA in the config: the BA layer's refinement of the pose network's);
 // network_only: the pose network's alone.
 static double evaluate_pose_only(Device& dev, graph::ParamStore& params, model::ModelConfig m,
-                                 const data::GeneratedDataset& ds, bool progress, std::vector<eval::OdometryEvalResult>* out,
+                                 const data::DatasetSource& ds, bool progress, std::vector<eval::OdometryEvalResult>* out,
                                  bool network_only = false) {
   if (network_only) m.ba = model::BAMode::Off;
   model::PoseInference net(dev, params, m, 4);
@@ -126,25 +122,38 @@ static cv::Mat predict_depth(model::DepthInference& net, const model::ModelConfi
 }
 
 static EvalOutcome evaluate(Device& dev, graph::ParamStore& params, const model::ModelConfig& m,
-                            const data::GeneratedDataset& ds, const Settings& a) {
+                            const data::DatasetSource& ds, const Settings& a) {
   EvalOutcome e;
+  if (ds.test_split.empty()) {
+    evaluate_pose_only(dev, params, m, ds, a.train.progress, &e.pose);
+    if (m.ba != model::BAMode::Off) e.pose_network_ate = evaluate_pose_only(dev, params, m, ds, false, nullptr, true);
+    return e;
+  }
   model::DepthInference net(dev, params, m, 1, a.depth_head);
   eval::SplitEvalOptions so;
   so.max_images = a.max_images;
   so.progress = a.train.progress;
+  so.depth.median_scaling = a.median_scaling;
+  so.gt_cache_dir = a.dataset == "generated" ? "" : cli::cache_dir(a) + "/gt";
   so.on_frame = [&](int64_t i, const cv::Mat& rgb, const cv::Mat& gt, const cv::Mat& pred) {
     if (i < 4) e.frames.push_back({"test_" + std::to_string(i), rgb.clone(), gt.clone(), pred.clone(), "", "", ""});
   };
   eval::DepthPredictor predict = [&](const cv::Mat& rgb) { return predict_depth(net, m, rgb, a.post_process); };
-  const std::string split = a.test_split.empty() ? ds.test_split : a.test_split;
+  const std::string& split = ds.test_split;
+  if (ds.kind != "generated") cli::check_test_frames(a, ds);
   e.depth = eval::evaluate_depth_split(ds.root, split, predict, so);
+  e.has_depth = true;
   // The baseline the model must beat: a flat depth map (after the same median scaling).
   so.on_frame = nullptr;
   so.progress = false;
   e.flat = eval::flat_depth_baseline(ds.root, split, m.height, m.width, so);
   // The harder one: the training frames' mean depth map, predicted for every test image. A model
   // that only learnt the dataset's average layout scores about this.
-  e.mean_depth = eval::mean_depth_baseline(ds.root, ds.train_split, split, eval::DepthSource::Auto, so).result;
+  // (It reads every training frame's depth: on the generated data only.)
+  if (ds.kind == "generated") {
+    e.mean_depth = eval::mean_depth_baseline(ds.root, ds.train_split, split, eval::DepthSource::Auto, so).result;
+    e.has_mean_depth = true;
+  }
   evaluate_pose_only(dev, params, m, ds, a.train.progress, &e.pose);
   if (m.ba != model::BAMode::Off) e.pose_network_ate = evaluate_pose_only(dev, params, m, ds, false, nullptr, true);
   return e;
@@ -174,14 +183,18 @@ static void check_before_acting(const Settings& a) {
       if (!fs::exists(p, ec)) fail("infer: no such file or folder: ", p);
     return;
   }
+  cli::check_data_options(a);
+  if (trains && a.dataset == "cityscapes" && a.command == "all")
+    fail("--dataset cityscapes has no depth ground truth: train it with vkdba train, evaluate with --dataset kitti");
   // vkdba generates its dataset: a folder with other files in it is not one.
-  if (fs::exists(a.data, ec)) {
+  if (a.dataset == "generated" && fs::exists(a.data, ec)) {
     if (!fs::is_directory(a.data, ec)) fail("--data ", a.data, " is not a folder");
     if (!fs::is_empty(a.data, ec) && !fs::exists(fs::path(a.data) / data::kMarkerFile, ec))
       fail("--data ", a.data, " is not empty and holds no dataset vkdba generated (no ", data::kMarkerFile,
            "): choose a new or empty folder, or one vkdba generated");
   }
   if (!a.test_split.empty() && !fs::is_regular_file(a.test_split, ec)) fail("--test-split ", a.test_split, " is not a file");
+  if (a.dataset != "generated" && !fs::is_directory(a.data, ec)) fail("--data ", a.data, " is not a folder");
 }
 
 static void load_run_weights(const Settings& a, graph::ParamStore& params, const model::ModelConfig& m, bool average) {
@@ -198,6 +211,7 @@ static int infer(Device& dev, const Settings& a, const model::ModelConfig& m, bo
   io.out_dir = a.out;
   io.batch_size = 1;
   io.progress = a.train.progress;
+  cli::apply_save_list(a.save, io);
   auto st = eval::run_inference(a.inputs, eval::batch_of([&](const cv::Mat& rgb) {
     const cv::Mat out = predict_depth(net, m, rgb, a.post_process);
     cv::Mat r;
@@ -210,10 +224,14 @@ static int infer(Device& dev, const Settings& a, const model::ModelConfig& m, bo
 
 static void print_outcome(const EvalOutcome& e, const Settings& a, const model::ModelConfig& m, bool average,
                           double init_ate, double init_model_ate) {
-  std::printf("depth abs_rel %.4f (flat depth map: %.4f, training set's mean depth map: %.4f), a1 %.3f%s%s\n",
-              e.depth.mean.abs_rel, e.flat.mean.abs_rel, e.mean_depth.mean.abs_rel,
-              e.depth.mean.a1, a.depth_head ? (" (disparity head " + std::to_string(a.depth_head) + ")").c_str() : "",
-              a.post_process ? " (flip post-processing)" : "");
+  if (e.has_depth) {
+    char mean[64] = "";
+    if (e.has_mean_depth) std::snprintf(mean, sizeof mean, ", training set's mean depth map: %.4f", e.mean_depth.mean.abs_rel);
+    std::printf("depth abs_rel %.4f (flat depth map: %.4f%s), a1 %.3f%s%s%s\n", e.depth.mean.abs_rel,
+                e.flat.mean.abs_rel, mean, e.depth.mean.a1,
+                a.depth_head ? (" (disparity head " + std::to_string(a.depth_head) + ")").c_str() : "",
+                a.post_process ? " (flip post-processing)" : "", a.median_scaling ? "" : " (no median scaling)");
+  }
   for (auto& p : e.pose)
     std::printf("pose ATE on sequence %s: %.4f +- %.4f%s%s\n", p.sequence.c_str(), p.ate.mean, p.ate.std,
                 m.ba != model::BAMode::Off ? " (BA-refined)" : "",
@@ -238,16 +256,15 @@ static int run(const Settings& a, const cli::Given& given) {
     own.allocate(dev);
     load_run_weights(a, own, m, average);
   }
-  const data::GeneratedDataset ds = dataset(a, m);
+  const bool trains = a.command == "all" || a.command == "train";
+  const data::DatasetSource ds = cli::dataset_source(a, trains, a.command != "train");
   double init_ate = -1, init_model_ate = -1;
   train::TrainSummary sum;
   std::unique_ptr<train::Trainer> trainer;
   if (a.command == "all" || a.command == "train") {
     train::TrainConfig tc = a.train;
     tc.run_dir = a.run;
-    tc.data.root = ds.root;
-    tc.data.split_file = ds.train_split;
-    tc.val_split = ds.val_split;
+    cli::configure_training_data(a, ds, tc);
     // The run's options are saved once training starts: with --resume, the merged ones (the
     // saved, then the command line's) and only after the checkpoint was accepted, so a later
     // eval or resume sees e.g. a longer --epochs and a refused resume changes nothing.
@@ -256,7 +273,8 @@ static int run(const Settings& a, const cli::Given& given) {
     trainer = std::make_unique<train::Trainer>(dev, tc);
     // A resumed run has its own weights; a fresh one may start from ImageNet's.
     if (!a.pretrained.empty() && !a.train.resume) model::load_pretrained_resnet18(trainer->params(), m, a.pretrained);
-    if (a.command == "all" && !a.train.resume) {
+    if (!a.init.empty()) cli::load_init_weights(a, trainer->params());
+    if (a.command == "all" && !a.train.resume && !ds.odometry_sequences.empty()) {
       // The baseline: the pose network at initialisation; with BA also the model at
       // initialisation (the layer aligns features of the untrained encoder).
       init_ate = evaluate_pose_only(dev, trainer->params(), m, ds, false, nullptr, true);
@@ -277,9 +295,12 @@ static int run(const Settings& a, const cli::Given& given) {
   }
   graph::ParamStore& params = trainer && !average ? trainer->params() : own;
   EvalOutcome e = evaluate(dev, params, m, ds, a);
-  nlohmann::json ej = eval::eval_json(&e.depth, e.pose);
-  ej["flat_baseline"] = eval::to_json(e.flat);
-  ej["mean_depth_baseline"] = eval::to_json(e.mean_depth);
+  nlohmann::json ej = eval::eval_json(e.has_depth ? &e.depth : nullptr, e.pose);
+  if (e.has_depth) ej["flat_baseline"] = eval::to_json(e.flat);
+  if (e.has_mean_depth) ej["mean_depth_baseline"] = eval::to_json(e.mean_depth);
+  ej["dataset"] = {{"kind", ds.kind}, {"root", ds.root}};
+  if (e.has_depth) ej["dataset"]["test_split"] = ds.test_split;
+  if (!ds.odometry_sequences.empty()) ej["dataset"]["sequences"] = ds.odometry_sequences;
   if (init_ate >= 0) ej["pose_init_ate"] = init_ate;
   if (init_model_ate >= 0) ej["pose_init_ate_with_ba"] = init_model_ate;
   if (e.pose_network_ate >= 0) ej["pose_network_ate"] = e.pose_network_ate;
@@ -291,6 +312,7 @@ static int run(const Settings& a, const cli::Given& given) {
     ej["train"] = {{"steps", sum.steps}, {"mean_step_ms", sum.mean_step_ms},
                    {"peak_activation_bytes", sum.peak_activation_bytes}, {"param_bytes", sum.param_bytes}};
   }
+  if (!e.pose.empty()) eval::write_sequence_outputs(e.pose, a.run);
   eval::write_eval_json((fs::path(a.run) / "eval.json").string(), ej);
   print_outcome(e, a, m, average, init_ate, init_model_ate);
 
@@ -349,6 +371,8 @@ int main(int argc, char** argv) {
           shown += " " + f + " " + v;
       if (!shown.empty()) std::fprintf(stderr, "vkdba: the run's options (%s):%s\n", path.c_str(), shown.c_str());
       given = cli::merged(saved, command_line);
+      // The run's --split and --sequences name its training data; eval's are its own.
+      if (a.command != "train") given = cli::without_saved(given, command_line, {"--split", "--sequences"});
     }
     const std::string command = a.command;
     a = cli::settings_from(given);

@@ -72,6 +72,24 @@ std::vector<Option> run_rows() {
        false, "", [](S& s, const V& v) { s.run = v.text; }, [](const S&) { return std::string(); }},
       {"--data", "DIR", "dataset root; generated there when it holds no dataset", text(), true, "",
        [](S& s, const V& v) { s.data = v.text; }, [](const S& s) { return s.data; }},
+      {"--dataset", "KIND",
+       "generated (written into --data when it holds none), or a dataset on disk at --data: kitti (KITTI raw), "
+       "odometry (KITTI odometry), cityscapes (leftImg8bit_sequence and camera)",
+       one_of({"generated", "kitti", "odometry", "cityscapes"}), true, "", [](S& s, const V& v) { s.dataset = v.text; },
+       [](const S& s) { return s.dataset; }},
+      {"--split", "NAME|DIR|FILE",
+       "train: a shipped split (eigen_zhou, eigen_full, odom), a folder with train_files.txt and val_files.txt, or a "
+       "list; eval: a folder's test_files.txt or a test list (kitti default: eigen_zhou to train, eigen to test)",
+       text(), true, "", [](S& s, const V& v) { s.split = v.text; }, [](const S& s) { return s.split; }},
+      {"--sequences", "A,B", "odometry sequences: eval's (default 09,10) or, with --dataset odometry, train's (00-08)",
+       text(), true, "", [](S& s, const V& v) { s.sequences = v.text; }, [](const S& s) { return s.sequences; }},
+      {"--static-filter", "on|off",
+       "drop frames with mean optical flow under 1 pixel before forming snippets (default: on for the generated "
+       "data, off for the shipped splits, which are filtered already)",
+       one_of({"off", "on"}), true, "", [](S& s, const V& v) { s.static_filter = v.text; },
+       [](const S& s) { return s.static_filter; }},
+      {"--skip-missing", "", "train on the split's entries whose frames are all there (and say how many were left out)",
+       flag(), true, "", [](S& s, const V&) { s.skip_missing = true; }, [](const S&) { return std::string(); }},
       {"--preset", "NAME", "model size and input size (cpu: 64x192, paper: 192x640, tiny: for tests)",
        one_of({"cpu", "paper", "tiny"}), true, "model.preset", [](S&, const V&) {},  // read first, by settings_from
        [](const S& s) { return s.train.model.preset; }},
@@ -234,6 +252,16 @@ std::vector<Option> command_rows() {
        "eval/infer: Monodepth's flip post-processing (the mean disparity of the image's and the mirrored image's "
        "predictions)",
        flag(), false, "", [](S& s, const V&) { s.post_process = true; }, [](const S&) { return std::string(); }},
+      {"--no-median-scaling", "", "eval: no per-image median scaling of depth (for scale-aware models)", flag(), false,
+       "", [](S& s, const V&) { s.median_scaling = false; }, [](const S&) { return std::string(); }},
+      {"--cache", "DIR",
+       "where split indexes, lidar ground truth and static-filter results are kept (default <run>/cache; never the "
+       "dataset)",
+       text(), false, "", [](S& s, const V& v) { s.cache = v.text; }, [](const S&) { return std::string(); }},
+      {"--init", "RUN", "train: start from another run's weights (its model must be this one)", text(), false, "",
+       [](S& s, const V& v) { s.init = v.text; }, [](const S&) { return std::string(); }},
+      {"--save", "LIST", "infer: what to write per image, from npy (float32 depth), png16 (depth * 256), color", text(),
+       false, "", [](S& s, const V& v) { s.save = v.text; }, [](const S& s) { return s.save; }},
       {"--out", "DIR", "output folder (infer)", text(), false, "", [](S& s, const V& v) { s.out = v.text; },
        [](const S&) { return std::string(); }},
       {"--no-progress", "", "no progress bars", flag(), false, "", [](S& s, const V&) { s.train.progress = false; },
@@ -429,6 +457,16 @@ Given merged(const Given& saved, const Given& command_line) {
   out.insert(out.end(), command_line.begin(), command_line.end());
   // Table order, so options.txt lists them the same way whatever order they were given in.
   std::stable_sort(out.begin(), out.end(), [](auto& a, auto& b) { return find_option(a.first) < find_option(b.first); });
+  return out;
+}
+
+Given without_saved(const Given& given, const Given& command_line, const std::vector<std::string>& flags) {
+  Given out;
+  for (auto& g : given) {
+    const bool listed = std::find(flags.begin(), flags.end(), g.first) != flags.end();
+    const bool here = std::any_of(command_line.begin(), command_line.end(), [&](auto& c) { return c.first == g.first; });
+    if (!listed || here) out.push_back(g);
+  }
   return out;
 }
 

@@ -31,6 +31,15 @@ struct Settings {
   std::vector<std::string> inputs;  // infer's images, folders and videos
   std::string pretrained;           // a torchvision ResNet-18 to start both encoders from
   std::string world = "varied";     // the generated dataset's streets
+  // Which data: the generated dataset or one on disk (host/data/source.h), and its lists.
+  std::string dataset = "generated";
+  std::string split, sequences;     // "": the dataset's default
+  std::string static_filter;        // "on" | "off" | "": the dataset's default
+  bool skip_missing = false;
+  std::string cache;                // "": <run>/cache
+  std::string init;                 // a run whose weights a new training starts from
+  bool median_scaling = true;
+  std::string save = "npy,png16,color";  // infer's outputs
 };
 
 // The preset's model and schedule with every other setting at its default.
@@ -94,6 +103,8 @@ Given read_options_file(const std::string& path);
 void write_options_file(const std::string& path, const Given& given);
 // The saved options, then the command line's, which win.
 Given merged(const Given& saved, const Given& command_line);
+// given without the flags listed that the command line does not give itself.
+Given without_saved(const Given& given, const Given& command_line, const std::vector<std::string>& flags);
 
 // For an error that names metadata keys ("... written with model.ba = off ..."): which options
 // set them (" (options: --ba, --ba-depth-gradient)"), or "".

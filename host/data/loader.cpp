@@ -14,6 +14,7 @@
 #include "host/common/error.h"
 #include "host/data/augment.h"
 #include "host/data/cityscapes.h"
+#include "host/data/frame_index.h"
 #include "host/data/image_io.h"
 #include "host/data/intrinsics.h"
 #include "host/data/kitti_calib.h"
@@ -226,6 +227,18 @@ struct Loader::Impl {
     }
   }
 
+  void build_from_index(int threads) {
+    for (const IndexClip& ic : cfg.index->clips) {
+      Clip c;
+      c.name = ic.name;
+      c.side = ic.side;
+      c.paths = ic.paths;
+      for (size_t i = 0; i < ic.paths.size(); ++i) c.frames.push_back(ic.first_frame + static_cast<int64_t>(i));
+      c.K = ic.K;
+      add_clip(std::move(c), ic.centres, threads);
+    }
+  }
+
   void process(const std::shared_ptr<Epoch>& ep, size_t b, int slot_index) {
     Slot& slot = *ep->slots[b];
     if (ep->cancelled) return;
@@ -317,7 +330,10 @@ Loader::Loader(const LoaderConfig& cfg) : impl_(std::make_unique<Impl>()) {
               " must be odd (the target is the middle frame)");
   VKDBA_CHECK(cfg.frame_stride >= 1, "loader: frame_stride ", cfg.frame_stride, " must be at least 1");
   const int threads = std::max(1, cfg.threads);
-  if (cfg.format == "kitti_raw") {
+  if (cfg.index) {
+    VKDBA_CHECK(!cfg.filter_static, "loader: the static filter needs whole videos, not a split's frame index");
+    m.build_from_index(threads);
+  } else if (cfg.format == "kitti_raw") {
     VKDBA_CHECK(!cfg.split_file.empty(), "loader: split_file is empty");
     m.build_kitti(threads);
   } else if (cfg.format == "cityscapes") {

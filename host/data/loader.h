@@ -10,6 +10,8 @@
 
 namespace vkdba::data {
 
+struct FrameIndex;
+
 struct LoaderConfig {
   std::string root;            // dataset root (KITTI raw layout)
   std::string split_file;      // list of "date/drive frame side" lines; frames are snippet centres
@@ -33,6 +35,9 @@ struct LoaderConfig {
   // Optional folder for the static-filter results (one small file per video, keyed by the
   // settings and the frames' names, sizes and times), so later runs skip the optical flow.
   std::string cache_dir;
+  // The split's files found beforehand (build_frame_index): the loader then lists no folder and
+  // reads neither split_file nor root; the static filter needs whole videos and is refused.
+  std::shared_ptr<const FrameIndex> index;
 };
 
 struct Batch {

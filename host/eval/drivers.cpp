@@ -12,6 +12,7 @@
 #include "host/data/kitti_raw.h"
 #include "host/data/odometry.h"
 #include "host/data/split.h"
+#include "host/eval/dataset_eval.h"
 
 namespace vkdba::eval {
 namespace fs = std::filesystem;
@@ -37,10 +38,7 @@ DepthEvalResult evaluate_depth_split(const std::string& root, const std::string&
     auto it = calibs.find(date);
     if (it == calibs.end())
       it = calibs.emplace(date, data::read_kitti_calib((fs::path(root) / date).string())).first;
-    const std::string bin =
-        (drive / "velodyne_points" / "data" / (data::frame_name(e.frame) + ".bin")).string();
-    std::vector<float> pts = data::read_velodyne(bin);
-    cv::Mat gt = data::gt_depth_from_points(it->second, pts.data(), pts.size() / 4, e.cam());
+    cv::Mat gt = lidar_ground_truth(root, e, it->second, o.gt_cache_dir);
     cv::Mat rgb = data::load_image(data::kitti_image_path(drive.string(), e.cam(), e.frame));
     cv::Mat pred = predict(rgb);
     double s = 1;

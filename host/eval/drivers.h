@@ -23,6 +23,8 @@ struct SplitEvalOptions {
   DepthEvalOptions depth;
   int64_t max_images = -1;  // evaluate only the first n entries (-1: all)
   bool progress = true;
+  // Where the lidar ground truth of each entry is kept (dataset_eval.h); "": computed each time.
+  std::string gt_cache_dir;
   // Called for every image after scoring (index in the split, input, lidar depth, prediction),
   // e.g. to keep a few frames for the report's picture grid.
   std::function<void(int64_t, const cv::Mat& rgb, const cv::Mat& gt, const cv::Mat& pred)> on_frame;

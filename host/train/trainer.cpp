@@ -149,6 +149,7 @@ double Trainer::validate_batch(const model::StepInputs& in) {
 double Trainer::validate() {
   data::LoaderConfig lc = cfg_.data;
   lc.split_file = cfg_.val_split;
+  lc.index = cfg_.val_index;
   lc.height = cfg_.model.height;
   lc.width = cfg_.model.width;
   lc.batch = cfg_.model.batch;

@@ -27,6 +27,7 @@ struct TrainConfig {
   std::string run_dir = "runs/train";
   data::LoaderConfig data;   // root, split_file; size/batch/seed are taken from model and seed
   std::string val_split;     // empty: no validation
+  std::shared_ptr<const data::FrameIndex> val_index;  // with data.index: the validation split's
   int64_t steps = 0;         // stop after this many steps in all (0: no limit)
   double minutes = 0;        // stop after this much training time in this run (0: no limit)
   int epochs = 20;           // stop after this many epochs
