@@ -121,6 +121,9 @@ add_test(NAME cli_run_options COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_run_opt
 # Every command checks its values, folders and inputs before it acts.
 add_test(NAME cli_checks COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_checks.sh $<TARGET_FILE:vkdba>
          $<TARGET_FILE:vkdba_ba> $<TARGET_FILE:vkdba_overfit>)
+# Datasets on disk (KITTI raw with two dates, odometry, Cityscapes; read-only) through the main command.
+add_test(NAME datasets_cli COMMAND bash ${CMAKE_SOURCE_DIR}/tests/datasets_cli.sh $<TARGET_FILE:vkdba>
+         $<TARGET_FILE:vkdba_generate>)
 
 # The weight tools (tools/*.py: ResNet-18 conversion, Monodepth2 import and export, ONNX) against
 # PyTorch and vkdba's own inference. Debian's interpreter, which python3-torch, -torchvision and

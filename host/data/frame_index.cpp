@@ -239,6 +239,7 @@ FrameIndex build_frame_index(const IndexConfig& c) {
       bool outside = false;
       for (int64_t f = frame - half; f <= frame + half; f += c.frame_stride) {
         if (f < 0 || (g.frames >= 0 && f >= g.frames)) {
+          if (f == frame) gone.push_back(frame_path(c, g, at.at(f), 0) + " (past the video's end)");
           outside = true;
           continue;
         }
