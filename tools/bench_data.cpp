@@ -2,7 +2,9 @@
 // training batches, at the paper's input size by default (192 x 640, batch 4, 3-frame snippets).
 //
 //   bench_data [--height 192] [--width 640] [--frames 40] [--threads N] [--loader-threads 2]
-//              [--epochs 2] [--keep DIR]
+//              [--epochs 2] [--keep DIR] [--full-size]
+// --full-size adds the loader's snippets/s at the input size from KITTI-size (375 x 1242) files,
+// PNG and the same frames as JPEG, with the static filter off as for the shipped splits.
 #include <CLI/CLI.hpp>
 #include <chrono>
 #include <ctime>
@@ -16,6 +18,8 @@
 #include "host/data/kitti_calib.h"
 #include "host/data/loader.h"
 #include "host/data/parallel.h"
+
+#include <opencv2/imgcodecs.hpp>
 
 using namespace vkdba::data;
 namespace fs = std::filesystem;
@@ -32,9 +36,68 @@ static double cpu_seconds() {
   return t.tv_sec + 1e-9 * t.tv_nsec;
 }
 
+// Snippets per second of the loader over `epochs` epochs (batch 4, 3 frames, augmentation on).
+static void time_loader(const LoaderConfig& lc, int epochs, const char* what) {
+  Loader loader(lc);
+  size_t batches = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  const double c0 = cpu_seconds();
+  for (int e = 0; e < epochs; ++e) {
+    loader.start_epoch(e);
+    Batch b;
+    while (loader.next(b)) ++batches;
+  }
+  const double wall = seconds_since(t0), cpu = cpu_seconds() - c0;
+  const double snippets = 4.0 * static_cast<double>(batches), per_core = snippets / cpu;
+  // A step of 100 ms at batch 4 takes 40 snippets/s.
+  std::printf("loader from %s: %.1f snippets/s wall, %.1f per CPU-second (%zu batches at %dx%d); a 100 ms step of "
+              "batch 4 needs %.1f cores\n",
+              what, snippets / wall, per_core, batches, lc.height, lc.width, 40.0 / per_core);
+}
+
+// A KITTI-size drive (no lidar), then the loader from its PNGs and from a JPEG copy.
+static void full_size(int height, int width, int frames, int threads, int loader_threads, int epochs) {
+  const fs::path root = fs::temp_directory_path() / ("vkdba_bench_full_" + std::to_string(getpid()));
+  GenerateConfig cfg;
+  cfg.out = (root / "png").string();
+  cfg.seed = 2;
+  cfg.height = 375;
+  cfg.width = 1242;
+  cfg.drives = 1;
+  cfg.frames = frames;
+  cfg.test_drives = 0;
+  cfg.odometry_sequences = {};
+  cfg.write_lidar = false;
+  cfg.threads = threads;
+  cfg.progress = false;
+  const GeneratedDataset ds = generate_dataset(cfg);
+  fs::copy(root / "png", root / "jpg", fs::copy_options::recursive);
+  for (const auto& e : fs::recursive_directory_iterator(root / "jpg"))
+    if (e.path().extension() == ".png" && e.path().parent_path().filename() == "data") {
+      const cv::Mat img = cv::imread(e.path().string(), cv::IMREAD_COLOR);
+      cv::imwrite(fs::path(e.path()).replace_extension(".jpg").string(), img, {cv::IMWRITE_JPEG_QUALITY, 95});
+      fs::remove(e.path());
+    }
+  LoaderConfig lc;
+  lc.split_file = ds.train_split;
+  lc.height = height;
+  lc.width = width;
+  lc.batch = 4;
+  lc.snippet = 3;
+  lc.threads = loader_threads;
+  lc.prefetch = 2;
+  lc.filter_static = false;
+  lc.root = (root / "png").string();
+  time_loader(lc, epochs, "375x1242 png");
+  lc.root = (root / "jpg").string();
+  time_loader(lc, epochs, "375x1242 jpg");
+  fs::remove_all(root);
+}
+
 int main(int argc, char** argv) {
   int height = 192, width = 640, frames = 40, threads = hardware_threads(), loader_threads = 2, epochs = 2;
   std::string keep;
+  bool full = false;
   CLI::App app{"bench_data: generator render rate and loader batch rate"};
   app.add_option("--height", height, "image and network input height")->capture_default_str();
   app.add_option("--width", width, "image and network input width")->capture_default_str();
@@ -43,6 +106,7 @@ int main(int argc, char** argv) {
   app.add_option("--loader-threads", loader_threads, "loader decode/augment threads")->capture_default_str();
   app.add_option("--epochs", epochs, "loader epochs timed")->capture_default_str();
   app.add_option("--keep", keep, "write the dataset here and keep it (default: a temporary folder)");
+  app.add_flag("--full-size", full, "also time the loader from 375x1242 png and jpg files (one drive of --frames)");
   CLI11_PARSE(app, argc, argv);
   try {
     std::printf("data benchmark at %dx%d, %d render threads, %d hardware threads\n", height, width, threads,
@@ -113,6 +177,7 @@ int main(int argc, char** argv) {
                 "augmentation on, prefetch 2; %zu batches)\n",
                 batches / load_s, loader_threads * batches / load_cpu, loader_threads, height, width, batches);
     if (keep.empty()) fs::remove_all(root);
+    if (full) full_size(height, width, frames, threads, loader_threads, epochs);
   } catch (const vkdba::Error& e) {
     std::fprintf(stderr, "bench_data: %s\n", e.what());
     return 1;
