@@ -92,6 +92,14 @@ EOF
 [ -s "$T/out/0000000003_depth.png" ] && [ ! -e "$T/out/0000000003_disp.png" ]
 refused "--save takes a list of npy, png16 and color" infer --run "$T/r" --out "$T/out" --save npz "$K"
 
+# Odometry training on a sequence (its frames from times.txt), and a cache inside the dataset refused.
+run odom.log train --preset tiny --ba off --steps 3 --dataset odometry --data "$K/odometry" --sequences 09 --run "$T/o" \
+  --val-every 0
+grep -qF "odometry_train_09.txt: 10 entries, 2 with neighbours outside their video left out" "$T/odom.log" ||
+  { cat "$T/odom.log"; exit 1; }
+refused "is inside the dataset --data $K" train --preset tiny --steps 1 --dataset kitti --data "$K" --split "$S" \
+  --cache "$K/cache" --run "$T/c"
+
 # Cityscapes (the hood crop), then a KITTI run that starts from its weights.
 run cs.log train --preset tiny --ba off --steps 3 --dataset cityscapes --data "$K/cityscapes" --run "$T/cs"
 run init.log train --preset tiny --ba off --steps 3 --dataset kitti --data "$K" --split "$S" --init "$T/cs" --run "$T/i" \
