@@ -56,6 +56,10 @@ vkdba_folder_library(vkdba_runtime DIRS host/runtime DEPS vkdba_common vkdba_sha
 vkdba_folder_library(vkdba_kernels DIRS kernels DEPS vkdba_runtime Eigen3::Eigen)
 vkdba_folder_library(vkdba_data DIRS host/data DEPS vkdba_common Eigen3::Eigen ${OpenCV_LIBS}
                      INCLUDES ${OpenCV_INCLUDE_DIRS})
+# The shipped split lists (splits/) of the tree a build came from, for a binary run elsewhere.
+set_source_files_properties(${CMAKE_SOURCE_DIR}/host/data/source.cpp PROPERTIES
+                            COMPILE_DEFINITIONS VKDBA_SOURCE_SPLITS="${CMAKE_SOURCE_DIR}/splits")
+install(DIRECTORY ${CMAKE_SOURCE_DIR}/splits DESTINATION share/vkdba)
 vkdba_folder_library(vkdba_eval DIRS host/eval DEPS vkdba_common vkdba_data Eigen3::Eigen ${OpenCV_LIBS})
 vkdba_folder_library(vkdba_model DIRS host/graph host/model host/train DEPS vkdba_kernels vkdba_data vkdba_eval)
 # The command line's option table and its checks (CLI11 parses; the model knows no flag names).
@@ -117,6 +121,9 @@ add_test(NAME cli_run_options COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_run_opt
 # Every command checks its values, folders and inputs before it acts.
 add_test(NAME cli_checks COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_checks.sh $<TARGET_FILE:vkdba>
          $<TARGET_FILE:vkdba_ba> $<TARGET_FILE:vkdba_overfit>)
+# Datasets on disk (KITTI raw with two dates, odometry, Cityscapes; read-only) through the main command.
+add_test(NAME datasets_cli COMMAND bash ${CMAKE_SOURCE_DIR}/tests/datasets_cli.sh $<TARGET_FILE:vkdba>
+         $<TARGET_FILE:vkdba_generate>)
 
 # The weight tools (tools/*.py: ResNet-18 conversion, Monodepth2 import and export, ONNX) against
 # PyTorch and vkdba's own inference. Debian's interpreter, which python3-torch, -torchvision and
