@@ -58,6 +58,18 @@ vkdba_folder_library(vkdba_data DIRS host/data DEPS vkdba_common Eigen3::Eigen $
                      INCLUDES ${OpenCV_INCLUDE_DIRS})
 vkdba_folder_library(vkdba_eval DIRS host/eval DEPS vkdba_common vkdba_data Eigen3::Eigen ${OpenCV_LIBS})
 vkdba_folder_library(vkdba_model DIRS host/graph host/model host/train DEPS vkdba_kernels vkdba_data vkdba_eval)
+# Data-parallel training over MPI (host/train/distributed.h): on where an MPI is installed.
+find_package(MPI COMPONENTS CXX)
+option(VKDBA_MPI "data-parallel training over MPI (mpirun -np N vkdba train)" ${MPI_CXX_FOUND})
+if(VKDBA_MPI)
+  if(NOT MPI_CXX_FOUND)
+    message(FATAL_ERROR "VKDBA_MPI is ON but no MPI was found: apt-get install libopenmpi-dev openmpi-bin")
+  endif()
+  target_link_libraries(vkdba_model PUBLIC MPI::MPI_CXX)
+  # Only the C API is used: the deprecated C++ bindings stay out of every translation unit.
+  target_compile_definitions(vkdba_model PUBLIC VKDBA_HAVE_MPI OMPI_SKIP_MPICXX MPICH_SKIP_MPICXX)
+endif()
+message(STATUS "vkdba: MPI data parallelism ${VKDBA_MPI}")
 # The command line's option table and its checks (CLI11 parses; the model knows no flag names).
 vkdba_folder_library(vkdba_cli DIRS host/cli DEPS vkdba_model)
 
@@ -104,6 +116,18 @@ foreach(t test_runtime test_basic)
     set_tests_properties(${t}_staging PROPERTIES ENVIRONMENT "VKDBA_FORCE_STAGING=1")
   endif()
 endforeach()
+
+# Data parallel: two ranks on lavapipe, one thread each. mpirun refuses root unless told (CI may
+# run as root), and two ranks on fewer cores need --oversubscribe.
+if(VKDBA_MPI)
+  add_executable(test_mpi_train ${CMAKE_SOURCE_DIR}/tests/mpi/test_mpi_train.cpp)
+  target_compile_options(test_mpi_train PRIVATE ${VKDBA_WARNINGS})
+  target_link_libraries(test_mpi_train PRIVATE vkdba_testing GTest::gtest)
+  add_test(NAME test_mpi_train
+           COMMAND ${MPIEXEC_EXECUTABLE} --oversubscribe ${MPIEXEC_NUMPROC_FLAG} 2 $<TARGET_FILE:test_mpi_train>)
+  set_tests_properties(test_mpi_train PROPERTIES TIMEOUT 600 ENVIRONMENT
+    "VKDBA_TEST_DATA=${CMAKE_SOURCE_DIR}/tests/data;LP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
+endif()
 
 # A shader with an error must fail with glslang's "file:line" message (what the build prints).
 add_test(NAME shader_error_names_file_and_line

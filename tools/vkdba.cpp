@@ -226,7 +226,10 @@ static void print_outcome(const EvalOutcome& e, const Settings& a, const model::
 // given: the run's options (saved, then the command line's), which training saves once it starts.
 static int run(const Settings& a, const cli::Given& given) {
   check_before_acting(a);
-  Device dev;
+  const dist::Comm& world = dist::Comm::world();
+  if (world.size > 1 && a.command != "train" && a.command != "all")
+    fail("only train and all run on several ranks; run ", a.command, " as one process");
+  Device dev(dist::device_options(world));
   const model::ModelConfig& m = a.train.model;
   const bool average = use_average(a);
   if (a.command == "infer") return infer(dev, a, m, average);
@@ -238,7 +241,8 @@ static int run(const Settings& a, const cli::Given& given) {
     own.allocate(dev);
     load_run_weights(a, own, m, average);
   }
-  const data::GeneratedDataset ds = dataset(a, m);
+  // Rank 0 generates (or finds) the dataset, then the others find it.
+  const data::GeneratedDataset ds = dist::root_first(world, [&] { return dataset(a, m); });
   double init_ate = -1, init_model_ate = -1;
   train::TrainSummary sum;
   std::unique_ptr<train::Trainer> trainer;
@@ -256,13 +260,14 @@ static int run(const Settings& a, const cli::Given& given) {
     trainer = std::make_unique<train::Trainer>(dev, tc);
     // A resumed run has its own weights; a fresh one may start from ImageNet's.
     if (!a.pretrained.empty() && !a.train.resume) model::load_pretrained_resnet18(trainer->params(), m, a.pretrained);
-    if (a.command == "all" && !a.train.resume) {
+    if (a.command == "all" && !a.train.resume && world.root()) {
       // The baseline: the pose network at initialisation; with BA also the model at
       // initialisation (the layer aligns features of the untrained encoder).
       init_ate = evaluate_pose_only(dev, trainer->params(), m, ds, false, nullptr, true);
       if (m.ba != model::BAMode::Off) init_model_ate = evaluate_pose_only(dev, trainer->params(), m, ds, false, nullptr);
     }
     sum = trainer->run();
+    if (!world.root()) return 0;  // rank 0 alone reports and evaluates
     std::printf("trained %lld steps (%lld in this run, %.1f s, %.0f ms/step); %s\n", static_cast<long long>(sum.steps),
                 static_cast<long long>(sum.steps_this_run), sum.seconds, sum.mean_step_ms, sum.memory_summary.c_str());
     std::printf("checkpoint: %s\n", sum.checkpoint.c_str());
@@ -322,6 +327,21 @@ int main(int argc, char** argv) {
   }
   cli::report_parse_errors(app, "vkdba");
   try {
+    dist::init(&argc, &argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "vkdba: %s\n", e.what());
+    return 1;
+  }
+  struct Finalize {
+    ~Finalize() { dist::finalize(); }
+  } finalize_at_exit;
+  // A rank that fails ends the whole job, naming itself; the others would wait for it forever.
+  const auto stop = [](const std::string& message) {
+    if (dist::Comm::world().size > 1) dist::abort_job(dist::Comm::world(), message);
+    std::fprintf(stderr, "vkdba: %s\n", message.c_str());
+    return 1;
+  };
+  try {
     cli::TableOptions table(app);
     try {
       app.parse(argc, argv);
@@ -356,7 +376,6 @@ int main(int argc, char** argv) {
     a.inputs = inputs;
     return run(a, given);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "vkdba: %s%s\n", e.what(), cli::metadata_hint(e.what()).c_str());
-    return 1;
+    return stop(std::string(e.what()) + cli::metadata_hint(e.what()));
   }
 }

@@ -55,6 +55,7 @@ struct Slot {
 
 struct Epoch {
   int number = 0;
+  size_t first = 0, batches = 0;  // order's items skipped; batches of this loader's shard
   std::vector<size_t> order;
   std::vector<std::unique_ptr<Slot>> slots;
   std::atomic<bool> cancelled{false};
@@ -229,7 +230,9 @@ struct Loader::Impl {
   void process(const std::shared_ptr<Epoch>& ep, size_t b, int slot_index) {
     Slot& slot = *ep->slots[b];
     if (ep->cancelled) return;
-    const size_t si = ep->order[b * static_cast<size_t>(cfg.batch) + static_cast<size_t>(slot_index)];
+    const size_t B = static_cast<size_t>(cfg.batch);
+    const size_t si = ep->order[ep->first + (b * static_cast<size_t>(cfg.shards) + static_cast<size_t>(cfg.shard)) * B +
+                                static_cast<size_t>(slot_index)];
     const Sample& s = samples[si];
     const Clip& c = clips[static_cast<size_t>(s.clip)];
     const int S = cfg.snippet, H = cfg.height, W = cfg.width, half = S / 2;
@@ -261,7 +264,7 @@ struct Loader::Impl {
   }
 
   void schedule() {
-    const size_t nb = samples.size() / static_cast<size_t>(cfg.batch);
+    const size_t nb = epoch->batches;
     const size_t limit = std::min(nb, consumed + static_cast<size_t>(std::max(cfg.prefetch, 0)) + 1);
     for (; scheduled < limit; ++scheduled) {
       auto ep = epoch;
@@ -315,6 +318,8 @@ Loader::Loader(const LoaderConfig& cfg) : impl_(std::make_unique<Impl>()) {
   VKDBA_CHECK(cfg.batch > 0, "loader: batch ", cfg.batch, " must be positive");
   VKDBA_CHECK(cfg.snippet >= 1 && cfg.snippet % 2 == 1, "loader: snippet ", cfg.snippet,
               " must be odd (the target is the middle frame)");
+  VKDBA_CHECK(cfg.shards >= 1 && cfg.shard >= 0 && cfg.shard < cfg.shards, "loader: shard ", cfg.shard, " of ",
+              cfg.shards, " does not exist");
   VKDBA_CHECK(cfg.frame_stride >= 1, "loader: frame_stride ", cfg.frame_stride, " must be at least 1");
   const int threads = std::max(1, cfg.threads);
   if (cfg.format == "kitti_raw") {
@@ -332,12 +337,14 @@ Loader::Loader(const LoaderConfig& cfg) : impl_(std::make_unique<Impl>()) {
 Loader::~Loader() { impl_->cancel(); }
 
 size_t Loader::size() const { return impl_->samples.size(); }
-size_t Loader::batches_per_epoch() const { return impl_->samples.size() / static_cast<size_t>(impl_->cfg.batch); }
+size_t Loader::batches_per_epoch() const {
+  return impl_->samples.size() / (static_cast<size_t>(impl_->cfg.batch) * static_cast<size_t>(impl_->cfg.shards));
+}
 const std::vector<std::string>& Loader::sample_ids() const { return impl_->ids; }
 size_t Loader::dropped_static() const { return impl_->dropped_static; }
 size_t Loader::dropped_edge() const { return impl_->dropped_edge; }
 
-void Loader::start_epoch(int epoch) {
+void Loader::start_epoch(int epoch, size_t skip) {
   Impl& m = *impl_;
   m.cancel();
   auto ep = std::make_shared<Epoch>();
@@ -347,8 +354,9 @@ void Loader::start_epoch(int epoch) {
   Rng rng(hash_key(m.cfg.seed, static_cast<uint64_t>(epoch), 0x5eedull));
   for (size_t i = ep->order.size(); i > 1; --i)
     std::swap(ep->order[i - 1], ep->order[static_cast<size_t>(rng.uniform_int(0, static_cast<int64_t>(i) - 1))]);
-  const size_t nb = batches_per_epoch();
-  for (size_t b = 0; b < nb; ++b) ep->slots.push_back(std::make_unique<Slot>());
+  ep->first = std::min(skip, ep->order.size());
+  ep->batches = (ep->order.size() - ep->first) / (static_cast<size_t>(m.cfg.batch) * static_cast<size_t>(m.cfg.shards));
+  for (size_t b = 0; b < ep->batches; ++b) ep->slots.push_back(std::make_unique<Slot>());
   m.epoch = ep;
   m.consumed = m.scheduled = 0;
   m.schedule();
@@ -357,7 +365,7 @@ void Loader::start_epoch(int epoch) {
 bool Loader::next(Batch& out) {
   Impl& m = *impl_;
   if (!m.epoch) start_epoch(0);
-  const size_t nb = batches_per_epoch();
+  const size_t nb = m.epoch->batches;
   if (m.consumed >= nb) return false;
   m.schedule();
   auto ep = m.epoch;

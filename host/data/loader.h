@@ -30,6 +30,9 @@ struct LoaderConfig {
   // the bottom quarter (the hood) is cropped before resizing.
   std::string format = "kitti_raw";
   std::string cityscapes_split = "train";
+  // Data parallel: the global batch is shards * batch snippets of the epoch's order, and this
+  // loader gives items shard * batch .. (shard + 1) * batch - 1 of each (host/train/distributed.h).
+  int shards = 1, shard = 0;
   // Optional folder for the static-filter results (one small file per video, keyed by the
   // settings and the frames' names, sizes and times), so later runs skip the optical flow.
   std::string cache_dir;
@@ -51,8 +54,10 @@ class Loader {
   Loader& operator=(const Loader&) = delete;
 
   size_t size() const;                 // snippets in the split after filtering
-  size_t batches_per_epoch() const;    // size()/batch, last partial batch dropped
-  void start_epoch(int epoch);         // shuffled pass, deterministic for (seed, epoch)
+  size_t batches_per_epoch() const;    // size()/(batch*shards), last partial batch dropped
+  // Shuffled pass, deterministic for (seed, epoch); skip: snippets of its order already consumed
+  // (a resumed run, whatever its number of shards was), the batches start after them.
+  void start_epoch(int epoch, size_t skip = 0);
   bool next(Batch& out);               // false at the end of the epoch (starts epoch 0 if none)
 
   // Target ids of the snippets in dataset order, and how many split entries were dropped as

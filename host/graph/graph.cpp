@@ -261,6 +261,11 @@ void Executor::record_range(Recorder& rec, int first_step, int last_step, CheckR
   }
 }
 
+int Executor::steps() const {
+  const int N = static_cast<int>(g_.nodes_.size());
+  return opts_.backward ? 2 * N : N;
+}
+
 void Executor::record(Recorder& rec) {
   const int N = static_cast<int>(g_.nodes_.size());
   record_range(rec, 0, (opts_.backward ? 2 * N : N) - 1, nullptr);

@@ -124,6 +124,11 @@ class Executor {
   // Runs node by node, checking after each that its outputs (forward) and the gradients it
   // wrote (backward) are finite; stops at the first that is not. Slow: for diagnosis only.
   CheckResult run_checked(Recorder& rec);
+  // The schedule's steps: forward of node t for t < N, then backward of node 2N-1-t (2N steps
+  // with backward). record() is record_steps(rec, 0, steps() - 1); pieces in order make the same.
+  int steps() const;
+  void record_steps(Recorder& rec, int first, int last) { record_range(rec, first, last, nullptr); }
+  bool runs_backward(int node) const { return opts_.backward && bwd_runs_[node]; }
 
   Tensor tensor(Value v) const;  // inputs and parameters at any time; activations while live
   Tensor grad(Value v) const;    // undefined when v has none
@@ -140,7 +145,6 @@ class Executor {
 
  private:
   void record_range(Recorder& rec, int first_step, int last_step, CheckResult* check);
-  bool runs_backward(int node) const { return opts_.backward && bwd_runs_[node]; }
 
   Device& dev_;
   Graph& g_;

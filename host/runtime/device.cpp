@@ -132,6 +132,10 @@ Device::Device(const DeviceOptions& opts) {
     chosen = 0;
     for (uint32_t i = 1; i < np; ++i)
       if (type_rank(props[i].deviceType) < type_rank(props[chosen].deviceType)) chosen = static_cast<int>(i);
+    std::vector<int> same;
+    for (uint32_t i = 0; i < np; ++i)
+      if (type_rank(props[i].deviceType) == type_rank(props[chosen].deviceType)) same.push_back(static_cast<int>(i));
+    if (opts.nth > 0) chosen = same[static_cast<size_t>(opts.nth) % same.size()];
   }
   phys_ = phys[chosen];
   const VkPhysicalDeviceProperties& p = props[chosen];

@@ -18,6 +18,9 @@ class Profiler;
 struct DeviceOptions {
   // Device by index or name substring; empty = $VKDBA_DEVICE, else discrete > integrated > CPU.
   std::string select;
+  // Without a selection: the nth device of the preferred type (modulo their count), so that the
+  // ranks of one machine take one device each.
+  int nth = 0;
   // Khronos validation layer (if installed); also on when $VKDBA_VALIDATION=1.
   bool validation = false;
   // Timestamp every dispatch; also on when $VKDBA_PROFILE=1.

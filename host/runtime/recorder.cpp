@@ -215,6 +215,18 @@ void Recorder::fill_zero(const Tensor& dst) {
   after_command("fill_buffer", {0, 1.0 * dst.bytes(), shape_text(dst.shape)}, profiling_);
 }
 
+size_t Recorder::flush() {
+  if (!chunks_.empty() && !chunks_.back().submitted) submit_chunk();
+  return chunks_.size();
+}
+
+void Recorder::wait(size_t mark) {
+  for (size_t ci = 0; ci < mark && ci < chunks_.size(); ++ci) {
+    VkResult r = vkWaitForFences(dev_.handle(), 1, &chunks_[ci].fence, VK_TRUE, UINT64_MAX);
+    if (r != VK_SUCCESS) vk_fail(r, "waiting for a submit", __FILE__, __LINE__);
+  }
+}
+
 void Recorder::run() {
   if (!chunks_.empty() && !chunks_.back().submitted) submit_chunk();
   std::vector<ProfileEvent> events;

@@ -40,7 +40,8 @@ void save_checkpoint(const std::string& path, const graph::ParamStore& params, c
   f.metadata["format"] = kFormat;
   f.metadata["state.step"] = std::to_string(st.step);
   f.metadata["state.epoch"] = std::to_string(st.epoch);
-  f.metadata["state.batch_in_epoch"] = std::to_string(st.batch_in_epoch);
+  f.metadata["state.samples_in_epoch"] = std::to_string(st.samples_in_epoch);
+  f.metadata["state.world_size"] = std::to_string(st.world_size);
   f.metadata["state.lr"] = num(st.lr);
   f.metadata["state.best_val"] = num(st.best_val);
   f.metadata["state.bad_vals"] = std::to_string(st.bad_vals);
@@ -110,7 +111,12 @@ TrainState load_checkpoint(const std::string& path, graph::ParamStore& params,
   TrainState st;
   st.step = meta_int<int64_t>(f, "state.step", path);
   st.epoch = meta_int<int>(f, "state.epoch", path);
-  st.batch_in_epoch = meta_int<int64_t>(f, "state.batch_in_epoch", path);
+  // Checkpoints of one process before data parallelism counted batches of model.batch.
+  if (f.metadata.count("state.samples_in_epoch"))
+    st.samples_in_epoch = meta_int<int64_t>(f, "state.samples_in_epoch", path);
+  else
+    st.samples_in_epoch = meta_int<int64_t>(f, "state.batch_in_epoch", path) * meta_int<int>(f, "model.batch", path);
+  if (f.metadata.count("state.world_size")) st.world_size = meta_int<int>(f, "state.world_size", path);
   st.lr = meta_double(f, "state.lr", path);
   st.best_val = meta_double(f, "state.best_val", path);
   st.bad_vals = meta_int<int>(f, "state.bad_vals", path);

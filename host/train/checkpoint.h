@@ -18,7 +18,10 @@ namespace vkdba::train {
 struct TrainState {
   int64_t step = 0;            // optimizer steps taken
   int epoch = 0;               // current epoch
-  int64_t batch_in_epoch = 0;  // batches of the current epoch already consumed
+  // Snippets of the current epoch's order already consumed (by every rank together), so that a
+  // run resumed with another number of ranks starts where this one stopped.
+  int64_t samples_in_epoch = 0;
+  int world_size = 1;          // ranks that trained the last step (a record; resuming may change it)
   double lr = 0;               // current learning rate (after plateau halvings)
   double best_val = 1e30;      // best validation loss so far
   int bad_vals = 0;            // validations since the last improvement

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <utility>
 #include <nlohmann/json.hpp>
 
 #include "host/common/file_io.h"
@@ -29,7 +30,10 @@ static double seconds_since(Clock::time_point t) { return std::chrono::duration<
 Trainer::Trainer(Device& dev, TrainConfig cfg) : dev_(dev), cfg_(std::move(cfg)) {
   if (cfg_.ema_decay < 0 || cfg_.ema_decay >= 1) fail("the weight average's decay must be in [0, 1), not ", cfg_.ema_decay);
   cfg_.model.seed = cfg_.seed;
+  comm_ = cfg_.comm.value_or(dist::Comm::world());
   model_ = std::make_unique<model::TrainModel>(dev, params_, cfg_.model);
+  if (comm_.size > 1)
+    reducer_ = std::make_unique<dist::GradientReducer>(model_->executor(), params_, comm_, cfg_.bucket_bytes);
   norm_result_ = make_tensor(dev, {4}, "grad_norm.result");
   if (cfg_.ema_decay > 0) params_.enable_ema();  // after the model's build allocated the parameters
   st_.lr = cfg_.lr;
@@ -64,17 +68,39 @@ static std::map<std::string, std::string> run_config(const TrainConfig& c) {
   return m;
 }
 
-std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
+// Forward, backward and the gradient norm; with several ranks the gradient is their mean. A
+// rank whose loss is not finite stops before the allreduce (the caller's check names the op).
+void Trainer::forward_backward() {
   auto& ex = model_->executor();
-  model_->upload(in);
-  const int64_t n = params_.trainable_elems();
-  const Tensor grads = params_.grads().view(0, {n});
-  {
+  const Tensor grads = params_.grads().view(0, {params_.trainable_elems()});
+  if (!reducer_) {
     Recorder rec(dev_);
     ex.record(rec);
     ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
     rec.run();
+    return;
   }
+  struct NonFinite {};
+  try {
+    Recorder rec(dev_);
+    reducer_->run_step(rec, [&] {
+      for (auto& [name, v] : model_->terms)
+        if (!std::isfinite(ex.tensor(v).download()[0])) throw NonFinite{};
+    });
+  } catch (const NonFinite&) {
+    return;
+  }
+  allreduce_ms_ += reducer_->wait_ms();
+  Recorder rec(dev_);
+  ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
+  rec.run();
+}
+
+std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
+  auto& ex = model_->executor();
+  model_->upload(in);
+  const int64_t n = params_.trainable_elems();
+  forward_backward();
   std::map<std::string, double> out;
   bool finite = true;
   for (auto& [name, v] : model_->terms) {
@@ -99,7 +125,7 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
     // Run the same step again node by node to find the first op whose output is not finite.
     Recorder rec(dev_);
     graph::CheckResult r = ex.run_checked(rec);
-    fail("step ", st_.step + 1, ": the ", std::isfinite(out["loss"]) ? "gradient" : "loss", " is not finite (loss ",
+    fail("step ", st_.step + 1, comm_.size > 1 ? " (on this rank's share of the batch)" : "", ": the ", std::isfinite(out["loss"]) ? "gradient" : "loss", " is not finite (loss ",
          out["loss"], ", gradient norm ", norm[1], "); ",
          r.ok ? "no single op produced it when re-run op by op" : r.message(), ". The parameters were not updated; ",
          last_good());
@@ -128,6 +154,7 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
     ops::axpby(rec, 1.0f - d, params_.values(), d, params_.ema(), params_.ema());
   }
   rec.run();
+  if (cfg_.sync_bn_stats) allreduce_ms_ += dist::average(comm_, params_.buffers());
   ++st_.step;
   return out;
 }
@@ -213,7 +240,8 @@ void Trainer::checked_write(F&& write) {
 }
 
 void Trainer::save(const std::map<std::string, std::string>& config) {
-  checked_write([&] { save_checkpoint(checkpoint_path(), params_, st_, config); });
+  st_.world_size = comm_.size;
+  if (comm_.root()) checked_write([&] { save_checkpoint(checkpoint_path(), params_, st_, config); });
   good_step_ = st_.step;
 }
 
@@ -252,25 +280,28 @@ void Trainer::load_state(const std::map<std::string, std::string>& config) {
 // The run starts: a resumed log keeps the lines of the checkpoint's steps; a fresh run starts a
 // new log and keeps the one it replaces beside it (log.jsonl.prev).
 io::AppendFile Trainer::start() {
+  io::AppendFile log;
+  if (!comm_.root()) return log;  // only rank 0 writes into the run folder
   checked_write([&] { fs::create_directories(cfg_.run_dir); });
   const std::string log_path = (fs::path(cfg_.run_dir) / "log.jsonl").string();
-  io::AppendFile log;
   if (cfg_.resume) {
     std::cerr << "resuming from " << checkpoint_path() << " at step " << st_.step << " (epoch " << st_.epoch << ", lr "
-              << st_.lr << ")\n";
+              << st_.lr << (st_.world_size != comm_.size ? ", trained by " + std::to_string(st_.world_size) + " ranks, now " + std::to_string(comm_.size) : "")
+              << ")\n";
     checked_write([&] { truncate_log(log_path, st_.step); });
     log = io::AppendFile(log_path, false);
   } else {
     if (fs::exists(log_path)) checked_write([&] { fs::rename(log_path, log_path + ".prev"); });
     log = io::AppendFile(log_path, true);
   }
-  if (cfg_.on_started) cfg_.on_started();
+  if (cfg_.on_started) cfg_.on_started();  // rank 0 only
   return log;
 }
 
 // The validation loss, logged; the rate halves after plateau_patience validations without gain.
 void Trainer::validate_and_log(io::AppendFile& log) {
-  const double val = validate();
+  double val = comm_.root() ? validate() : 0;
+  dist::broadcast(comm_, &val, 1);  // every rank takes the same learning-rate decision
   nlohmann::json v;
   v["step"] = st_.step;
   v["val_loss"] = val;
@@ -282,7 +313,7 @@ void Trainer::validate_and_log(io::AppendFile& log) {
     st_.bad_vals = 0;
     v["lr_halved_to"] = st_.lr;
   }
-  checked_write([&] { log.write_line(v.dump()); });
+  if (comm_.root()) checked_write([&] { log.write_line(v.dump()); });
 }
 
 void Trainer::write_profile() {
@@ -294,21 +325,37 @@ void Trainer::write_profile() {
   std::cerr << "\nprofile of step " << st_.step << ": " << base.string() << ".txt, " << base.string() << ".json\n";
 }
 
+// Every rank starts from rank 0's weights (a resumed run's are the same file's anyway), so a
+// difference in initialisation can never split the ranks apart.
+void Trainer::sync_start() {
+  if (comm_.size == 1) return;
+  for (const Tensor& t : {params_.values(), params_.ema()}) {
+    if (!t.defined()) continue;
+    std::vector<float> h = t.download();
+    dist::broadcast(comm_, h.data(), h.size());
+    t.upload(h);
+  }
+}
+
 TrainSummary Trainer::run() {
   const auto config = run_config(cfg_);
   const std::string ckpt = checkpoint_path();
   // Everything that can refuse the run comes before the run folder changes: the checkpoint to
   // resume from, then the data.
   load_state(config);
+  sync_start();
   data::LoaderConfig lc = cfg_.data;
   lc.height = cfg_.model.height;
   lc.width = cfg_.model.width;
   lc.batch = cfg_.model.batch;
   lc.snippet = cfg_.model.sources + 1;
   lc.seed = cfg_.seed;
+  lc.shards = comm_.size;
+  lc.shard = comm_.rank;
   data::Loader loader(lc);
   if (loader.batches_per_epoch() == 0)
-    fail("the training split ", lc.split_file, " has ", loader.size(), " snippets: not one batch of ", lc.batch);
+    fail("the training split ", lc.split_file, " has ", loader.size(), " snippets: not one batch of ", lc.batch,
+         comm_.size > 1 ? " on each of " + std::to_string(comm_.size) + " ranks" : "");
   io::AppendFile log = start();
 
   TrainSummary sum;
@@ -316,21 +363,22 @@ TrainSummary Trainer::run() {
   const auto t0 = Clock::now();
   const double before = st_.train_seconds;
   std::vector<double> step_ms;
+  double allreduce_total = 0;
   // The bar counts steps to the first limit: the epochs', --steps', or the time's (estimated
   // from the first steps).
   int64_t total = static_cast<int64_t>(cfg_.epochs) * static_cast<int64_t>(loader.batches_per_epoch());
   if (cfg_.steps > 0) total = std::min(total, cfg_.steps);
   std::unique_ptr<Progress> bar;
-  if (cfg_.progress) bar = std::make_unique<Progress>("train", total, start_step, "steps");
+  if (cfg_.progress && comm_.root()) bar = std::make_unique<Progress>("train", total, start_step, "steps");
   auto out_of_time = [&] { return cfg_.minutes > 0 && seconds_since(t0) > cfg_.minutes * 60; };
   auto done = [&] { return (cfg_.steps > 0 && st_.step >= cfg_.steps) || out_of_time(); };
 
   data::Batch batch;
   while (st_.epoch < cfg_.epochs && !done()) {
-    loader.start_epoch(st_.epoch);
-    for (int64_t k = 0; k < st_.batch_in_epoch; ++k)
-      if (!loader.next(batch)) break;  // resuming inside an epoch: skip what was consumed
+    // Resuming inside an epoch: its batches start after what was consumed.
+    loader.start_epoch(st_.epoch, static_cast<size_t>(st_.samples_in_epoch));
     while (!done() && loader.next(batch)) {
+      if (cfg_.on_batch) cfg_.on_batch(st_.step + 1, batch);
       const model::StepInputs in = model::make_step_inputs(batch, cfg_.model);
       if (cfg_.before_step) cfg_.before_step(st_.step + 1, params_);
       const bool profile = st_.step + 1 == cfg_.profile_step;
@@ -351,10 +399,10 @@ TrainSummary Trainer::run() {
       const double ms = 1000 * seconds_since(ts);
       if (profile) {
         dev_.set_profiling(false);
-        write_profile();
+        if (comm_.root()) write_profile();
       }
       step_ms.push_back(ms);
-      ++st_.batch_in_epoch;
+      st_.samples_in_epoch += static_cast<int64_t>(lc.batch) * comm_.size;
       nlohmann::json j;
       j["step"] = st_.step;
       j["epoch"] = st_.epoch;
@@ -362,7 +410,13 @@ TrainSummary Trainer::run() {
       for (auto& [k, v] : terms) j[k] = v;
       j["step_ms"] = ms;
       j["time_s"] = before + seconds_since(t0);
-      checked_write([&] { log.write_line(j.dump()); });
+      if (comm_.size > 1) {
+        j["world_size"] = comm_.size;
+        j["allreduce_ms"] = allreduce_ms_;
+      }
+      allreduce_total += allreduce_ms_;
+      const double wait_ms = std::exchange(allreduce_ms_, 0.0);
+      if (comm_.root()) checked_write([&] { log.write_line(j.dump()); });
       sum.last_loss = terms["loss"];
       if (bar && step_ms.size() == 3 && cfg_.minutes > 0) {
         // A time limit: estimate its step count from the first steps.
@@ -370,11 +424,13 @@ TrainSummary Trainer::run() {
         bar->set_total(std::min(total, st_.step + static_cast<int64_t>(std::max(0.0, cfg_.minutes * 60 - seconds_since(t0)) / per)));
       }
       if (bar) {
-        char extra[96];
-        std::snprintf(extra, sizeof extra, "loss %.4f lr %.2g", terms["loss"], st_.lr);
+        char extra[128];
+        int k = std::snprintf(extra, sizeof extra, "loss %.4f lr %.2g", terms["loss"], st_.lr);
+        if (comm_.size > 1)
+          std::snprintf(extra + k, sizeof extra - k, " | %d ranks, allreduce %.0f ms", comm_.size, wait_ms);
         bar->update(st_.step, extra);
       }
-      if (cfg_.picture_every > 0 && st_.step % cfg_.picture_every == 0) checked_write([&] { write_picture(in); });
+      if (comm_.root() && cfg_.picture_every > 0 && st_.step % cfg_.picture_every == 0) checked_write([&] { write_picture(in); });
       if (!cfg_.val_split.empty() && cfg_.val_every > 0 && st_.step % cfg_.val_every == 0) validate_and_log(log);
       if (cfg_.checkpoint_every > 0 && st_.step % cfg_.checkpoint_every == 0) {
         st_.train_seconds = before + seconds_since(t0);
@@ -383,7 +439,7 @@ TrainSummary Trainer::run() {
     }
     if (!done()) {
       ++st_.epoch;
-      st_.batch_in_epoch = 0;
+      st_.samples_in_epoch = 0;
       // At the epoch boundary, once: a resume inside the next epoch restores the stepped rate.
       if (cfg_.lr_step_epochs > 0 && st_.epoch % cfg_.lr_step_epochs == 0 && st_.epoch < cfg_.epochs) {
         st_.lr *= cfg_.lr_step_factor;
@@ -391,7 +447,7 @@ TrainSummary Trainer::run() {
         v["step"] = st_.step;
         v["epoch"] = st_.epoch;
         v["lr_stepped_to"] = st_.lr;
-        checked_write([&] { log.write_line(v.dump()); });
+        if (comm_.root()) checked_write([&] { log.write_line(v.dump()); });
       }
     }
   }
@@ -403,6 +459,8 @@ TrainSummary Trainer::run() {
   sum.steps_this_run = st_.step - start_step;
   sum.seconds = seconds_since(t0);
   sum.checkpoint = ckpt;
+  sum.world_size = comm_.size;
+  if (!step_ms.empty()) sum.mean_allreduce_ms = allreduce_total / static_cast<double>(step_ms.size());
   add_measurements(sum, step_ms);
   return sum;
 }

@@ -10,6 +10,7 @@
 #include <functional>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -18,6 +19,7 @@
 #include "host/graph/params.h"
 #include "host/model/model.h"
 #include "host/train/checkpoint.h"
+#include "host/train/distributed.h"
 #include "kernels/adam.h"
 
 namespace vkdba::train {
@@ -61,6 +63,17 @@ struct TrainConfig {
   std::function<void()> on_started;
   uint64_t seed = 0;
   bool progress = true;
+  // Data parallel (host/train/distributed.h): the ranks that train together, each with
+  // model.batch snippets of every global batch (unset: the process's MPI world). Only rank 0
+  // writes into the run folder.
+  std::optional<dist::Comm> comm;
+  // Average the batch-norm running statistics across ranks after every step (the batch
+  // statistics of the forward stay each rank's own); off, each rank keeps its own and the
+  // checkpoint holds rank 0's.
+  bool sync_bn_stats = false;
+  uint64_t bucket_bytes = 4u << 20;  // gradient allreduce granularity
+  // Testing hook: called with each step's batch (this rank's share) before the step.
+  std::function<void(int64_t step, const data::Batch&)> on_batch;
   // Testing hook: called before each step's record with the step number.
   std::function<void(int64_t step, graph::ParamStore&)> before_step;
 };
@@ -78,6 +91,8 @@ struct TrainSummary {
   uint64_t device_peak_bytes = 0;
   std::string checkpoint;
   std::string memory_summary;
+  int world_size = 1;
+  double mean_allreduce_ms = 0;  // per step, time blocked in MPI (0 on one process)
 };
 
 class Trainer {
@@ -111,8 +126,13 @@ class Trainer {
   void validate_and_log(io::AppendFile& log);
   void write_profile();
   void add_measurements(TrainSummary& sum, const std::vector<double>& step_ms) const;
+  void forward_backward();
+  void sync_start();
   Device& dev_;
   TrainConfig cfg_;
+  dist::Comm comm_;
+  std::unique_ptr<dist::GradientReducer> reducer_;  // with several ranks
+  double allreduce_ms_ = 0;  // time in MPI since the last step's log line
   graph::ParamStore params_;
   std::unique_ptr<model::TrainModel> model_;
   TrainState st_;
