@@ -69,8 +69,9 @@ static std::map<std::string, std::string> run_config(const TrainConfig& c) {
 }
 
 // Forward, backward and the gradient norm; with several ranks the gradient is their mean. A
-// rank whose loss is not finite stops before the allreduce (the caller's check names the op).
-void Trainer::forward_backward() {
+// rank whose loss is not finite stops before the allreduce (the caller's check names the op);
+// false then.
+bool Trainer::forward_backward() {
   auto& ex = model_->executor();
   const Tensor grads = params_.grads().view(0, {params_.trainable_elems()});
   if (!reducer_) {
@@ -78,7 +79,7 @@ void Trainer::forward_backward() {
     ex.record(rec);
     ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
     rec.run();
-    return;
+    return true;
   }
   struct NonFinite {};
   try {
@@ -88,19 +89,31 @@ void Trainer::forward_backward() {
         if (!std::isfinite(ex.tensor(v).download()[0])) throw NonFinite{};
     });
   } catch (const NonFinite&) {
-    return;
+    return false;
   }
   allreduce_ms_ += reducer_->wait_ms();
   Recorder rec(dev_);
   ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
   rec.run();
+  return true;
+}
+
+// A non-finite averaged gradient reaches every rank: each re-runs its own step op by op, and the
+// first rank that finds the op reports (and ends the job); the others wait to be ended with it.
+int Trainer::culprit_rank(bool found) const {
+  std::vector<double> flags(static_cast<size_t>(comm_.size), 0.0);
+  flags[static_cast<size_t>(comm_.rank)] = found;
+  dist::allreduce_sum(comm_, flags.data(), flags.size());
+  for (size_t r = 0; r < flags.size(); ++r)
+    if (flags[r] > 0) return static_cast<int>(r);
+  return 0;
 }
 
 std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
   auto& ex = model_->executor();
   model_->upload(in);
   const int64_t n = params_.trainable_elems();
-  forward_backward();
+  const bool reduced = forward_backward();
   std::map<std::string, double> out;
   bool finite = true;
   for (auto& [name, v] : model_->terms) {
@@ -125,6 +138,7 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
     // Run the same step again node by node to find the first op whose output is not finite.
     Recorder rec(dev_);
     graph::CheckResult r = ex.run_checked(rec);
+    if (reduced && comm_.size > 1 && culprit_rank(!r.ok) != comm_.rank) dist::barrier(comm_);
     fail("step ", st_.step + 1, comm_.size > 1 ? " (on this rank's share of the batch)" : "", ": the ", std::isfinite(out["loss"]) ? "gradient" : "loss", " is not finite (loss ",
          out["loss"], ", gradient norm ", norm[1], "); ",
          r.ok ? "no single op produced it when re-run op by op" : r.message(), ". The parameters were not updated; ",

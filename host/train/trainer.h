@@ -126,7 +126,8 @@ class Trainer {
   void validate_and_log(io::AppendFile& log);
   void write_profile();
   void add_measurements(TrainSummary& sum, const std::vector<double>& step_ms) const;
-  void forward_backward();
+  bool forward_backward();
+  int culprit_rank(bool found) const;
   void sync_start();
   Device& dev_;
   TrainConfig cfg_;

@@ -274,6 +274,42 @@ TEST_F(MpiTrain, ResumeByOneRankContinuesATwoRankRun) {
   dist::barrier(world());
 }
 
+// Run alone by tests/mpi/rank_failure.sh, since it ends the job: rank 1's weights turn NaN at step
+// 2; the averaged gradient is NaN on both ranks, rank 1 finds its op, names itself and aborts
+// every rank while rank 0 waits. The script checks the messages and that the step-1 checkpoint
+// is byte for byte the copy made here.
+TEST_F(MpiTrain, DISABLED_NonFiniteStepOnOneRankEndsTheJob) {
+  auto c = config("failure", 1);
+  c.checkpoint_every = 1;
+  {
+    train::Trainer t(dev, c);
+    t.run();
+  }
+  dist::barrier(world());
+  const fs::path ckpt = fs::path(c.run_dir) / "checkpoint.safetensors";
+  if (world().root()) {
+    fs::copy_file(ckpt, ckpt.string() + ".kept", fs::copy_options::overwrite_existing);
+    std::printf("run folder: %s\n", c.run_dir.c_str());
+    std::fflush(stdout);
+  }
+  dist::barrier(world());
+  c.resume = true;
+  c.steps = 3;
+  c.before_step = [](int64_t, graph::ParamStore& p) {
+    if (world().rank != 1) return;
+    std::vector<float> v = p.values().download();
+    std::fill(v.begin(), v.begin() + 64, NAN);  // the first weight's first values
+    p.values().upload(v);
+  };
+  try {
+    train::Trainer t(dev, c);
+    t.run();
+  } catch (const std::exception& e) {
+    dist::abort_job(world(), e.what());
+  }
+  ADD_FAILURE() << "the run went on past a non-finite loss";
+}
+
 int main(int argc, char** argv) {
   ::testing::InitGoogleTest(&argc, argv);
   dist::init(&argc, &argv);
