@@ -259,13 +259,10 @@ static int run(const Settings& a, const cli::Given& given) {
     own.allocate(dev);
     load_run_weights(a, own, m, average);
   }
-<<<<<<< HEAD
-  const bool trains = a.command == "all" || a.command == "train";
-  const data::DatasetSource ds = cli::dataset_source(a, trains, a.command != "train");
-=======
   // Rank 0 generates (or finds) the dataset, then the others find it.
-  const data::GeneratedDataset ds = dist::root_first(world, [&] { return dataset(a, m); });
->>>>>>> mpi
+  const bool trains = a.command == "all" || a.command == "train";
+  const data::DatasetSource ds =
+      dist::root_first(world, [&] { return cli::dataset_source(a, trains, a.command != "train"); });
   double init_ate = -1, init_model_ate = -1;
   train::TrainSummary sum;
   std::unique_ptr<train::Trainer> trainer;
@@ -281,12 +278,8 @@ static int run(const Settings& a, const cli::Given& given) {
     trainer = std::make_unique<train::Trainer>(dev, tc);
     // A resumed run has its own weights; a fresh one may start from ImageNet's.
     if (!a.pretrained.empty() && !a.train.resume) model::load_pretrained_resnet18(trainer->params(), m, a.pretrained);
-<<<<<<< HEAD
     if (!a.init.empty()) cli::load_init_weights(a, trainer->params());
-    if (a.command == "all" && !a.train.resume && !ds.odometry_sequences.empty()) {
-=======
-    if (a.command == "all" && !a.train.resume && world.root()) {
->>>>>>> mpi
+    if (a.command == "all" && !a.train.resume && !ds.odometry_sequences.empty() && world.root()) {
       // The baseline: the pose network at initialisation; with BA also the model at
       // initialisation (the layer aligns features of the untrained encoder).
       init_ate = evaluate_pose_only(dev, trainer->params(), m, ds, false, nullptr, true);

@@ -394,12 +394,8 @@ TrainSummary Trainer::run() {
     // Resuming inside an epoch: its batches start after what was consumed.
     loader.start_epoch(st_.epoch, static_cast<size_t>(st_.samples_in_epoch));
     while (!done() && loader.next(batch)) {
-<<<<<<< HEAD
-      const model::StepInputs in = make_step_inputs(batch, cfg_.model);
-=======
       if (cfg_.on_batch) cfg_.on_batch(st_.step + 1, batch);
-      const model::StepInputs in = model::make_step_inputs(batch, cfg_.model);
->>>>>>> mpi
+      const model::StepInputs in = make_step_inputs(batch, cfg_.model);
       if (cfg_.before_step) cfg_.before_step(st_.step + 1, params_);
       const bool profile = st_.step + 1 == cfg_.profile_step;
       if (profile) {
