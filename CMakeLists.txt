@@ -60,6 +60,9 @@ vkdba_folder_library(vkdba_eval DIRS host/eval DEPS vkdba_common vkdba_data Eige
 vkdba_folder_library(vkdba_model DIRS host/graph host/model host/train DEPS vkdba_kernels vkdba_data vkdba_eval)
 # The command line's option table and its checks (CLI11 parses; the model knows no flag names).
 vkdba_folder_library(vkdba_cli DIRS host/cli DEPS vkdba_model)
+# vkdba export runs the source tree's tools/export_*.py (VKDBA_TOOLS overrides the folder).
+set_source_files_properties(${CMAKE_SOURCE_DIR}/host/cli/export_command.cpp PROPERTIES
+                            COMPILE_DEFINITIONS VKDBA_TOOLS_DIR="${CMAKE_SOURCE_DIR}/tools")
 
 add_library(vkdba_all INTERFACE)
 target_link_libraries(vkdba_all INTERFACE vkdba_cli vkdba_model vkdba_kernels vkdba_runtime vkdba_data vkdba_eval vkdba_common)

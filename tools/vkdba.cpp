@@ -1,6 +1,6 @@
 // vkdba: the main command. With no arguments it generates a small dataset (once, cached),
 // trains the cpu preset for 20 epochs, evaluates depth and pose on the generated test
-// split and writes a report. Subcommands: all (the default), train, eval, infer.
+// split and writes a report. Subcommands: all (the default), train, eval, infer, export.
 #include <algorithm>
 #include <array>
 #include <Eigen/LU>
@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "host/cli/command_line.h"
+#include "host/cli/export_command.h"
 #include "host/data/gen/dataset.h"
 #include "host/data/intrinsics.h"
 #include "host/data/odometry.h"
@@ -34,11 +35,12 @@ namespace fs = std::filesystem;
 
 using cli::Settings;
 
-static const char* kCommands[4][2] = {
+static const char* kCommands[][2] = {
     {"all", "(default) generate the dataset if needed, train, evaluate, write the report"},
     {"train", "train only (--resume continues a run)"},
     {"eval", "evaluate a run's checkpoint on the test split and odometry sequence; write the report"},
-    {"infer", "depth maps for images, folders or videos: vkdba infer --run DIR --out DIR PATH..."}};
+    {"infer", "depth maps for images, folders or videos: vkdba infer --run DIR --out DIR PATH..."},
+    {"export", "a run as Monodepth2's model folder or ONNX: vkdba export --run DIR --format monodepth2|onnx OUT"}};
 
 static data::GeneratedDataset dataset(const Settings& a, const model::ModelConfig& m) {
   // The generator reuses a dataset it wrote before with the same configuration.
@@ -310,6 +312,8 @@ static int run(const Settings& a, const cli::Given& given) {
 }
 
 int main(int argc, char** argv) {
+  // export has its own options (vkdba export --help); it reads the run's checkpoint, not its settings.
+  if (argc > 1 && std::string(argv[1]) == "export") return cli::export_main(argc - 1, argv + 1);
   CLI::App app{"vkdba: self-supervised depth and ego-motion with a feature-metric BA layer"};
   app.name("vkdba");
   app.require_subcommand(0, 1);

@@ -342,10 +342,11 @@ IMAGE_NORM = {"monodepth2": ((0.45, 0.45, 0.45), (0.225, 0.225, 0.225)),
 
 # ---- the depth network in PyTorch, with vkdba's parameter names ----
 
-def depth_network(cfg):
+def depth_network(cfg, all_scales=False):
     """torch.nn.Module: image [N,3,H,W] in [0,1] -> finest sigmoid disparity [N,1,H,W], as
-    DepthInference computes it (normalisation, ResNet-18 encoder, decoder). load_state_dict takes
-    the checkpoint's encoder.* and depth.* tensors as they are."""
+    DepthInference computes it (normalisation, ResNet-18 encoder, decoder); with all_scales the
+    four heads' disparities, finest first, each at its own size ([N,1,H/2^s,W/2^s] rounded up).
+    load_state_dict takes the checkpoint's encoder.* and depth.* tensors as they are."""
     import torch
     import torch.nn as nn
     import torch.nn.functional as F
@@ -410,7 +411,7 @@ def depth_network(cfg):
         def forward(self, feats, sizes):
             # sizes: the map size after each upsampling (the skip's, then the input's), as plain
             # ints so an exported graph has constant Resize sizes.
-            x, coarse, disp = feats[4], None, None
+            x, coarse, disps = feats[4], None, [None] * 4
             for i in range(4, -1, -1):
                 x = getattr(self, "upconv_%d_0" % i)(x)
                 x = F.interpolate(x, size=sizes[i], mode="nearest")
@@ -422,7 +423,9 @@ def depth_network(cfg):
                     if self.residual and i < 3:
                         logit = logit + F.interpolate(coarse, size=sizes[i], mode="bilinear", align_corners=False)
                     coarse = logit
-            return torch.sigmoid(coarse)
+                    if all_scales or i == 0:
+                        disps[i] = torch.sigmoid(logit)
+            return tuple(disps) if all_scales else disps[0]
 
     class DepthNet(nn.Module):
         def __init__(self):
@@ -451,10 +454,10 @@ def depth_network(cfg):
     return DepthNet()
 
 
-def depth_state(params, cfg):
+def depth_state(params, cfg, all_scales=False):
     """The checkpoint's tensors the depth network takes, as torch tensors."""
     import torch
-    net = depth_network(cfg)
+    net = depth_network(cfg, all_scales)
     want = net.state_dict()
     sd = {}
     for k, v in want.items():

@@ -219,6 +219,10 @@ std::vector<Option> command_rows() {
       {"--profile-step", "N", "write a per-kernel table and Chrome trace of step N into the run folder",
        integer(1, int64_t(1) << 40), false, "", [](S& s, const V& v) { s.train.profile_step = v.integer; },
        [](const S&) { return std::string(); }},
+      {"--dump-batches", "DIR",
+       "write the starting weights and every step's batch (images, augmented images, K) into DIR, for a peer "
+       "implementation to train on (tools/peer_train_torch.py; about 1.8 MB a step at 64x192)",
+       text(), false, "", [](S& s, const V& v) { s.train.dump_batches = v.text; }, [](const S&) { return std::string(); }},
       {"--check-ops", "", "check every op's output for NaN/Inf each step (slow; for debugging)", flag(), false, "",
        [](S& s, const V&) { s.train.check_every_op = true; }, [](const S&) { return std::string(); }},
       {"--max-images", "N", "evaluate only the first N test images", integer(1, int64_t(1) << 40), false, "",

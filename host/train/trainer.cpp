@@ -16,6 +16,7 @@
 #include "host/eval/depth_io.h"
 #include "host/eval/plot.h"
 #include "host/eval/report.h"
+#include "host/train/batch_dump.h"
 #include "kernels/basic.h"
 #include "kernels/gradnorm.h"
 
@@ -310,6 +311,8 @@ TrainSummary Trainer::run() {
   if (loader.batches_per_epoch() == 0)
     fail("the training split ", lc.split_file, " has ", loader.size(), " snippets: not one batch of ", lc.batch);
   io::AppendFile log = start();
+  const std::string& dump = cfg_.dump_batches;
+  if (!dump.empty()) checked_write([&] { dump_start(dump, params_, st_, config); });
 
   TrainSummary sum;
   const int64_t start_step = st_.step;
@@ -349,6 +352,8 @@ TrainSummary Trainer::run() {
       }
       terms = step(in);
       const double ms = 1000 * seconds_since(ts);
+      if (!dump.empty())
+        checked_write([&] { dump_batch(dump, st_.step, st_, batch, st_.step == start_step + 1 ? &params_ : nullptr); });
       if (profile) {
         dev_.set_profiling(false);
         write_profile();

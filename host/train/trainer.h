@@ -55,6 +55,9 @@ struct TrainConfig {
   bool resume = false;       // continue from the run's checkpoint (an error if there is none)
   int64_t profile_step = -1; // capture a per-kernel table and a Chrome trace of this step
   bool check_every_op = false;  // debug: check every op's output for NaN/Inf (slow)
+  // Write the starting state and every step's batch into this folder (host/train/batch_dump.h),
+  // so a peer implementation trains on exactly what this run did (empty: none).
+  std::string dump_batches;
   // Called once the run has started: after the checkpoint (resume) and the training split were
   // accepted and the log was opened. The command line saves the run's options there, so a
   // refused run leaves them as they were.
