@@ -127,3 +127,6 @@ add_test(NAME cli_checks COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_checks.sh $<
 find_program(VKDBA_DEBIAN_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
 add_test(NAME pretrained_tools
          COMMAND ${VKDBA_DEBIAN_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/test_pretrained_tools.py $<TARGET_FILE:vkdba>)
+# vkdba's training with BA off against its PyTorch peer on the same weights and batches.
+add_test(NAME peer_train
+         COMMAND ${VKDBA_DEBIAN_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/test_peer_train.py $<TARGET_FILE:vkdba>)

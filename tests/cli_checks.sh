@@ -65,6 +65,21 @@ cp "$T/r/checkpoint.safetensors" "$T/r/options.txt" "$T/nolog/"
 refused "$VKDBA" "eval --run $T/nolog" "has no log.jsonl"
 [ ! -e "$T/nolog/eval.json" ] || { echo "eval wrote eval.json before failing"; exit 1; }
 
+# export checks its arguments and the run before it runs a writer, and names a missing package.
+refused "$VKDBA" "export --run $T/none --format onnx $T/x.onnx" "--run $T/none is not a folder"
+refused "$VKDBA" "export --run $T/bad --format onnx $T/x.onnx" "--run $T/bad has no checkpoint"
+refused "$VKDBA" "export --run $T/r $T/x.onnx" "export needs --format monodepth2 or --format onnx"
+refused "$VKDBA" "export --run $T/r --format tflite $T/x" "--format takes monodepth2 or onnx, not 'tflite'"
+refused "$VKDBA" "export --run $T/r --format onnx" "export needs an output"
+refused "$VKDBA" "export --run $T/r --format monodepth2 $T/md2 --all-scales" "--all-scales is for --format onnx"
+refused "$VKDBA" "export --run $T/r --format onnx $T/x.onnx --opset 11" "--opset takes 13 or later, not 11"
+refused "$VKDBA" "export --run $T/r --format onnx $T/r" "$T/r is a folder; --format onnx writes a file"
+refused "$VKDBA" "export --run $T/r --format onnx $T/no/such/x.onnx" "the folder of $T/no/such/x.onnx"
+VKDBA_PYTHON=$T/no-python refused "$VKDBA" "export --run $T/r --format onnx $T/x.onnx" "$T/no-python, which is not there"
+VKDBA_PYTHON=/bin/false refused "$VKDBA" "export --run $T/r --format onnx $T/x.onnx" \
+  "needs python3-torch and python3-onnx for /bin/false: apt-get install -y python3-torch python3-onnx"
+[ ! -e "$T/x.onnx" ] || { echo "a refused export wrote its output"; exit 1; }
+
 # The default schedule (epochs, no --steps) shows its progress: step of the epochs' total, loss,
 # steps/s, ETA, as plain lines where stderr is no terminal.
 cp -r "$T/data" "$T/small"

@@ -12,6 +12,9 @@
   imported files, and imports back to the identical checkpoint.
 - export_onnx.py: the file passes onnx.checker, and the graph run by tests/onnx_eval.py gives
   vkdba's disparity, for the imported model and for a trained run of vkdba's own kind.
+- `vkdba export --format monodepth2|onnx`: the main command's subcommand writes what the tools
+  write (the four files load strictly into Monodepth2's networks with the expected keys; with
+  --all-scales the ONNX graph's four disparities are vkdba's four heads).
 
 usage: test_pretrained_tools.py VKDBA_BINARY   (needs python3-torch, -torchvision, -onnx)
 """
@@ -64,6 +67,21 @@ def vkdba_depth(run, image, out):
     if p.returncode != 0:
         raise AssertionError("vkdba infer --run %s failed:\n%s%s" % (run, p.stdout, p.stderr))
     return np.load(os.path.join(out, os.path.splitext(os.path.basename(image))[0] + "_depth.npy"))
+
+
+def vkdba_export(*args, expect_ok=True):
+    p = subprocess.run([VKDBA, "export"] + [str(a) for a in args], capture_output=True, text=True)
+    if expect_ok and p.returncode != 0:
+        raise AssertionError("vkdba export %s failed:\n%s%s" % (" ".join(map(str, args)), p.stdout, p.stderr))
+    return p
+
+
+def md2_network(name):
+    if name == "depth":
+        return md2.DepthDecoder([64, 64, 128, 256, 512])
+    if name == "pose":
+        return md2.PoseDecoder([64, 64, 128, 256, 512])
+    return md2.ResnetEncoder(2 if name == "pose_encoder" else 1)
 
 
 def rel_error(got, want):
@@ -218,6 +236,26 @@ class Monodepth2RoundTrip(unittest.TestCase):
         ma.pop("imported_from"), mb.pop("imported_from")
         self.assertEqual(ma, mb)
 
+    def test_export_command_writes_monodepth2s_files(self):
+        out, ref = os.path.join(self.tmp, "cmd_md2"), os.path.join(self.tmp, "tool_md2")
+        p = vkdba_export("--run", self.run_dir, "--format", "monodepth2", out)
+        self.assertIn("wrote depth.pth, encoder.pth, pose.pth, pose_encoder.pth into", p.stdout)
+        tool("export_monodepth2.py", self.run_dir, ref)
+        self.assertEqual(sorted(os.listdir(out)), ["depth.pth", "encoder.pth", "pose.pth", "pose_encoder.pth"])
+        for name, orig in self.states.items():
+            sd = torch.load(os.path.join(out, name + ".pth"))
+            self.assertEqual(set(sd), set(orig), name)
+            md2_network(name).load_state_dict({k: v for k, v in sd.items() if k not in ("height", "width", "use_stereo")},
+                                              strict=True)
+            want = torch.load(os.path.join(ref, name + ".pth"))
+            for k, v in want.items():
+                if isinstance(v, torch.Tensor):
+                    torch.testing.assert_close(sd[k], v, rtol=0, atol=0, msg=k)
+                else:
+                    self.assertEqual(sd[k], v, k)
+        self.assertEqual((sd_h := torch.load(os.path.join(out, "encoder.pth")))["height"], H)
+        self.assertEqual(sd_h["width"], W)
+
     def test_export_refuses_other_architectures(self):
         t, meta = vw.read_safetensors(os.path.join(self.run_dir, "checkpoint.safetensors"))
         meta["model.decoder"] = "8,16,32,64,128"
@@ -250,33 +288,73 @@ class OnnxOfAnyRun(unittest.TestCase):
     """A run of vkdba's own kind (tiny preset widths, decoder batch norm, residual heads, batch-norm
     statistics moved by training) exports too, and its ONNX graph gives vkdba's disparity."""
 
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = tempfile.mkdtemp()
+        cls.run_dir = os.path.join(cls.tmp, "run")
+        p = subprocess.run([VKDBA, "train", "--preset", "tiny", "--ba", "off", "--decoder-bn", "on", "--disp-heads",
+                            "residual", "--steps", "1", "--data", os.path.join(cls.tmp, "data"), "--run", cls.run_dir,
+                            "--no-progress"], capture_output=True, text=True)
+        if p.returncode != 0:
+            raise AssertionError("vkdba train failed:\n" + p.stdout + p.stderr)
+        cls.pixels = np.random.default_rng(2).integers(0, 256, (40, 48, 3), dtype=np.uint8)
+        cls.image = os.path.join(cls.tmp, "img.png")
+        write_png(cls.image, cls.pixels)
+        cls.x = (cls.pixels.astype(np.float32) / 255).transpose(2, 0, 1)[None]
+
+    @classmethod
+    def tearDownClass(cls):
+        shutil.rmtree(cls.tmp)
+
+    def vkdba_disparity(self, head=0):
+        """vkdba infer's disparity of the image (head > 0: that head's, upsampled to the input size)."""
+        out = os.path.join(self.tmp, "out_%d" % head)
+        extra = ["--depth-head", str(head)] if head else []
+        p = subprocess.run([VKDBA, "infer", "--run", self.run_dir, "--out", out, self.image, "--no-progress"] + extra,
+                           capture_output=True, text=True)
+        if p.returncode != 0:
+            raise AssertionError("vkdba infer failed:\n" + p.stdout + p.stderr)
+        depth = np.load(os.path.join(out, "img_depth.npy")).astype(np.float64)
+        lo, hi = 1 / 100.0, 1 / 0.1
+        return (1 / depth - lo) / (hi - lo)
+
     def test_trained_tiny_run(self):
         import onnx
         import onnx_eval
-        tmp = tempfile.mkdtemp()
-        try:
-            run = os.path.join(tmp, "run")
-            p = subprocess.run([VKDBA, "train", "--preset", "tiny", "--ba", "off", "--decoder-bn", "on", "--disp-heads",
-                                "residual", "--steps", "1", "--data", os.path.join(tmp, "data"), "--run", run,
-                                "--no-progress"], capture_output=True, text=True)
-            self.assertEqual(p.returncode, 0, p.stdout + p.stderr)
-            path = os.path.join(tmp, "tiny.onnx")
-            tool("export_onnx.py", run, path)
-            model = onnx.load(path)
-            onnx.checker.check_model(model)
-            pixels = np.random.default_rng(2).integers(0, 256, (40, 48, 3), dtype=np.uint8)
-            image = os.path.join(tmp, "img.png")
-            write_png(image, pixels)
-            depth = vkdba_depth(run, image, os.path.join(tmp, "out")).astype(np.float64)
-            lo, hi = 1 / 100.0, 1 / 0.1
-            want = (1 / depth - lo) / (hi - lo)
-            got = onnx_eval.run(model, {"image": (pixels.astype(np.float32) / 255).transpose(2, 0, 1)[None]})
-            self.assertGreater(want.std(), 0.01)
-            self.assertLess(rel_error(got["disparity"][0, 0], want), 1e-4)
-            p = tool("export_monodepth2.py", run, os.path.join(tmp, "md2"), expect_ok=False)
-            self.assertIn("is not Monodepth2's architecture: encoders (4, (4, 8, 8, 8))", p.stderr)
-        finally:
-            shutil.rmtree(tmp)
+        path = os.path.join(self.tmp, "tiny.onnx")
+        tool("export_onnx.py", self.run_dir, path)
+        model = onnx.load(path)
+        onnx.checker.check_model(model)
+        want = self.vkdba_disparity()
+        got = onnx_eval.run(model, {"image": self.x})
+        self.assertGreater(want.std(), 0.01)
+        self.assertLess(rel_error(got["disparity"][0, 0], want), 1e-4)
+        p = tool("export_monodepth2.py", self.run_dir, os.path.join(self.tmp, "md2"), expect_ok=False)
+        self.assertIn("is not Monodepth2's architecture: encoders (4, (4, 8, 8, 8))", p.stderr)
+
+    def test_export_command_all_scales(self):
+        import onnx
+        import onnx_eval
+        import torch.nn.functional as F
+        path = os.path.join(self.tmp, "all.onnx")
+        p = vkdba_export("--run", self.run_dir, "--format", "onnx", path, "--all-scales")
+        self.assertIn("disparity, disparity_1, disparity_2, disparity_3", p.stdout)
+        model = onnx.load(path)
+        onnx.checker.check_model(model)
+        self.assertGreaterEqual(model.opset_import[0].version, 13)
+        names = ["disparity", "disparity_1", "disparity_2", "disparity_3"]
+        self.assertEqual([o.name for o in model.graph.output], names)
+        got = onnx_eval.run(model, {"image": self.x})
+        for s, name in enumerate(names):
+            self.assertEqual(got[name].shape, (1, 1, -(-40 // 2 ** s), -(-48 // 2 ** s)), name)
+            # vkdba infer --depth-head s upsamples head s bilinearly (align_corners=False) to the input.
+            up = F.interpolate(torch.from_numpy(np.array(got[name])), (40, 48), mode="bilinear", align_corners=False)
+            want = self.vkdba_disparity(s)
+            self.assertGreater(want.std(), 1e-3, name)
+            self.assertLess(rel_error(up.numpy()[0, 0], want), 1e-4, name)
+        p = vkdba_export("--run", self.run_dir, "--format", "monodepth2", os.path.join(self.tmp, "md2c"), expect_ok=False)
+        self.assertEqual(p.returncode, 1)
+        self.assertIn("is not Monodepth2's architecture", p.stderr)
 
 
 if __name__ == "__main__":

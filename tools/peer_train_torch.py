@@ -323,8 +323,10 @@ def step_inputs(images, images_aug, K, cfg, dtype):
             "earlier": sum(1 for f in order[1:] if f < mid)}
 
 
-def loss_terms(model, inp, cfg, noise):
-    """The forward of the training graph: {term name: scalar tensor}, "loss" their sum."""
+def loss_terms(model, inp, cfg, noise, winners=None):
+    """The forward of the training graph: {term name: scalar tensor}, "loss" their sum.
+    winners (a diagnostic): a list; each scale's per-pixel choice (which candidate of the
+    minimum won) is appended to it, or, where the list already holds that scale's, imposed."""
     tgt, srcs, K = inp["target"], inp["sources"], inp["K"]
     B, _, H, W = tgt.shape
     S = len(srcs)
@@ -356,7 +358,13 @@ def loss_terms(model, inp, cfg, noise):
             m = photometric_map(w, tgt, cfg["alpha"])
             reproj.append(torch.where(valid, m, torch.full_like(m, math.inf)))
         cand = torch.cat([identity, torch.stack(reproj)], 0)
-        terms["photometric_%d" % s] = cand.min(0)[0].mean() / n
+        if winners is not None and len(winners) > s:
+            best = torch.gather(cand, 0, winners[s].unsqueeze(0))[0]
+        else:
+            best, choice = cand.min(0)
+            if winners is not None:
+                winners.append(choice)
+        terms["photometric_%d" % s] = best.mean() / n
         img = tgt if s == 0 else F.interpolate(tgt, disps[s].shape[2:], mode="area")
         dn = disps[s] / (disps[s].mean((1, 2, 3), True) + 1e-7)  # the graph's mean_norm node
         terms["smoothness_%d" % s] = cfg["smoothness_weight"] / 2 ** s / n * smoothness(dn, img)
@@ -393,12 +401,13 @@ def make_optimizer(model, tensors, meta, cfg, dtype):
     return opt
 
 
-def train(folder, steps=0, dtype=torch.float32, pose_lr_scale=1.0, on_step=None):
+def train(folder, steps=0, dtype=torch.float32, pose_lr_scale=1.0, on_step=None, overrides=None):
     """Trains the peer on the dump's batches; -> (per-step dicts of loss terms and grad_norm,
-    the model)."""
+    the model). overrides: config entries to change (a test's deliberately different peer)."""
     start, batches = read_dump(folder)
     tensors, meta = vw.read_safetensors(start)
     cfg = config_of(meta, start, pose_lr_scale)
+    cfg.update(overrides or {})
     model = Model(cfg).to(dtype)
     load_weights(model, tensors, start, dtype)
     model.train()
@@ -456,6 +465,35 @@ def compare_gradients(model, bt, source):
     return {"rel_diff": math.sqrt(num / den), "worst_tensor": worst, "worst_rel_diff": per[worst], "per_tensor": per}
 
 
+def explain_first_step(folder):
+    """Why the first step's gradient agrees only to ~1e-4..1e-3 while its loss agrees to ~1e-6:
+    the per-pixel minimum's gradient is discontinuous, and rounding flips its choice at pixels
+    whose candidates nearly tie. Computes the first step's gradient in float32 and float64,
+    counts the flipped choices, then recomputes the float64 gradient with float32's choices
+    imposed. -> dict of the figures."""
+    start, batches = read_dump(folder)
+    tensors, meta = vw.read_safetensors(start)
+    cfg = config_of(meta, start)
+    bt, _ = vw.read_safetensors(batches[0])
+
+    def gradient(dtype, winners):
+        model = Model(cfg).to(dtype)
+        load_weights(model, tensors, start, dtype)
+        model.train()
+        inp = step_inputs(*(torch.from_numpy(bt[k]) for k in ("images", "images_aug", "K")), cfg, dtype)
+        B, _, H, W = inp["target"].shape
+        loss_terms(model, inp, cfg, identity_noise(B, H, W, len(inp["sources"])), winners)["loss"].backward()
+        return torch.cat([p.grad.double().flatten() for p in model.parameters()])
+
+    w32, w64 = [], []
+    g32, g64 = gradient(torch.float32, w32), gradient(torch.float64, w64)
+    g64_forced = gradient(torch.float64, list(w32))
+    d = lambda a, b: float((a - b).norm() / b.norm())  # noqa: E731
+    return {"flips": [int((a != b).sum()) for a, b in zip(w32, w64)], "pixels": int(w32[0].numel()),
+            "float32_vs_float64": d(g32, g64), "float32_vs_float64_same_choice": d(g32, g64_forced),
+            "float64_vs_float64_same_choice": d(g64_forced, g64)}
+
+
 def vkdba_log(run):
     rows = {}
     with open(os.path.join(run, "log.jsonl")) as f:
@@ -494,11 +532,13 @@ def main(argv):
     ap.add_argument("--double", action="store_true", help="train the peer in float64 (vkdba trains in float32)")
     ap.add_argument("--pose-lr-scale", type=float, default=1.0, help="the run's --pose-lr-scale (not in checkpoints)")
     ap.add_argument("--json", help="write the per-step records (and vkdba's) to this file")
+    ap.add_argument("--explain", action="store_true",
+                    help="the first step's gradient in float32 and float64, with and without the same choices at the "
+                         "per-pixel minimum (why gradients agree less closely than losses)")
     a = ap.parse_args(argv[1:])
     torch.set_num_threads(a.threads)
     log = vkdba_log(a.run) if a.run else {}
     terms = ["loss", "grad_norm"] + ["photometric_%d" % s for s in range(4)] + ["smoothness_%d" % s for s in range(4)]
-    print("step  peer loss      vkdba loss     rel diff   peer |g|       vkdba |g|      rel diff   worst term (rel)   peer ms")
 
     def show(r):
         v = log.get(r["step"])
@@ -510,6 +550,14 @@ def main(argv):
             r["step"], r["loss"], v["loss"], rel(r["loss"], v["loss"]), r["grad_norm"], v["grad_norm"],
             rel(r["grad_norm"], v["grad_norm"]), worst, rel(r[worst], v[worst]), r["step_ms"]))
 
+    if a.explain:
+        e = explain_first_step(a.dump)
+        print("first step, peer in float32 against float64: the per-pixel minimum's choice differs at %s of %d "
+              "pixels (scales 0..3); the gradients differ by %.2e relative, and by %.2e with float32's choices "
+              "imposed on float64" % (", ".join(map(str, e["flips"])), e["pixels"], e["float32_vs_float64"],
+                                      e["float32_vs_float64_same_choice"]))
+        return 0
+    print("step  peer loss      vkdba loss     rel diff   peer |g|       vkdba |g|      rel diff   worst term (rel)   peer ms")
     try:
         recs, model = train(a.dump, a.steps, torch.float64 if a.double else torch.float32, a.pose_lr_scale, show)
         g = recs[0].get("gradient_vs_vkdba")
