@@ -76,6 +76,9 @@ endif()
 message(STATUS "vkdba: MPI data parallelism ${VKDBA_MPI}")
 # The command line's option table and its checks (CLI11 parses; the model knows no flag names).
 vkdba_folder_library(vkdba_cli DIRS host/cli DEPS vkdba_model)
+# vkdba export runs the source tree's tools/export_*.py (VKDBA_TOOLS overrides the folder).
+set_source_files_properties(${CMAKE_SOURCE_DIR}/host/cli/export_command.cpp PROPERTIES
+                            COMPILE_DEFINITIONS VKDBA_TOOLS_DIR="${CMAKE_SOURCE_DIR}/tools")
 
 add_library(vkdba_all INTERFACE)
 target_link_libraries(vkdba_all INTERFACE vkdba_cli vkdba_model vkdba_kernels vkdba_runtime vkdba_data vkdba_eval vkdba_common)
@@ -160,3 +163,6 @@ add_test(NAME datasets_cli COMMAND bash ${CMAKE_SOURCE_DIR}/tests/datasets_cli.s
 find_program(VKDBA_DEBIAN_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
 add_test(NAME pretrained_tools
          COMMAND ${VKDBA_DEBIAN_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/test_pretrained_tools.py $<TARGET_FILE:vkdba>)
+# vkdba's training with BA off against its PyTorch peer on the same weights and batches.
+add_test(NAME peer_train
+         COMMAND ${VKDBA_DEBIAN_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/test_peer_train.py $<TARGET_FILE:vkdba>)

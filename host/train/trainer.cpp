@@ -17,6 +17,7 @@
 #include "host/eval/depth_io.h"
 #include "host/eval/plot.h"
 #include "host/eval/report.h"
+#include "host/train/batch_dump.h"
 #include "host/train/step_inputs.h"
 #include "kernels/basic.h"
 #include "kernels/gradnorm.h"
@@ -373,6 +374,8 @@ TrainSummary Trainer::run() {
     fail("the training split ", lc.split_file, " has ", loader.size(), " snippets: not one batch of ", lc.batch,
          comm_.size > 1 ? " on each of " + std::to_string(comm_.size) + " ranks" : "");
   io::AppendFile log = start();
+  const std::string& dump = cfg_.dump_batches;
+  if (!dump.empty()) checked_write([&] { dump_start(dump, params_, st_, config); });
 
   TrainSummary sum;
   const int64_t start_step = st_.step;
@@ -413,6 +416,8 @@ TrainSummary Trainer::run() {
       }
       terms = step(in);
       const double ms = 1000 * seconds_since(ts);
+      if (!dump.empty())
+        checked_write([&] { dump_batch(dump, st_.step, st_, batch, st_.step == start_step + 1 ? &params_ : nullptr); });
       if (profile) {
         dev_.set_profiling(false);
         if (comm_.root()) write_profile();
