@@ -1,5 +1,7 @@
 #include "kernels/conv2d.h"
 
+#include "kernels/conv2d_tiled.h"
+
 #include <algorithm>
 #include <cstdint>
 
@@ -259,6 +261,10 @@ void conv2d_forward(Recorder& rec, const Tensor& x, const Tensor& w, const Tenso
         conv2d_forward(rec, batch_slice(x, n0, n), w, bias, batch_slice(y, n0, n), p);
       }, staged_bytes_per_item(g)))
     return;
+  if (detail::conv2d_tiled_chosen(rec.device())) {
+    detail::conv2d_tiled_forward(rec, x, w, bias, y, p, g_forced_splits);
+    return;
+  }
   const uint64_t P = uint64_t(g.N) * g.OH * g.OW;
   const double flops = 2.0 * P * g.K * g.C * g.KH * g.KW;
   GemmTiles t = gemm_tiles(rec.device(), g.N * g.OH, g.OW, g.K, g.KW);
@@ -294,6 +300,10 @@ void conv2d_backward(Recorder& rec, const Tensor& x, const Tensor& w, const Tens
                         dx.defined() ? batch_slice(dx, n0, n) : Tensor{}, dw, db, p, arena);
       }, staged_bytes_per_item(g)))
     return;
+  if (detail::conv2d_tiled_chosen(rec.device())) {
+    detail::conv2d_tiled_backward(rec, x, w, dy, dx, dw, db, p, arena, g_forced_splits);
+    return;
+  }
 
   if (dx.defined()) {
     expect_shape("input gradient", dx, x.shape);

@@ -33,4 +33,10 @@ void conv2d_force_split_k(int splits);
 // whole-plane weight gradient (output planes of up to 192 pixels, a multiple of 4).
 void conv2d_force_small_paths(bool on);
 
+// Tests and benchmarks: the shared-memory tiled implicit GEMM (the GPU variant,
+// shaders/conv2d_tiled.comp) for every convolution (1), never (0), or as the device chooses
+// (-1: DeviceInfo::gpu_kernels, which $VKDBA_KERNELS=gpu|cpu overrides); 2: always, with the
+// largest tiles (128 x 128) whatever the shape. Forward and backward.
+void conv2d_force_tiled(int on);
+
 }  // namespace vkdba::ops

@@ -5,6 +5,8 @@
 #include "kernels/conv2d_ref.h"
 #include "tests/support/testing.h"
 
+#include <set>
+
 using namespace vkdba;
 using namespace vkdba::testing;
 
@@ -129,6 +131,51 @@ TEST_F(Conv2d, SplitKMatchesReference) {
     for (const Case& c : cases) check_vulkan(dev, c);
   }
   ops::conv2d_force_split_k(0);
+}
+
+// The shared-memory tiled implicit GEMM (the GPU variant, by default only on GPUs), forced:
+// every shape family above; its split reduction (forced, as the GPU heuristic splits the small
+// grids) with counts that leave a short last part; and the 128 x 128 tiles on the same shapes.
+// The kernels one forward and backward of `c` dispatches, from the profiler's events.
+static std::set<std::string> kernels_run(Device& dev, const Case& c) {
+  Tensor x = make_tensor(dev, {c.N, c.C, c.H, c.W}, "x"), w = make_tensor(dev, {c.K, c.C, c.k, c.k}, "w");
+  ops::Conv2dParams p{c.s, c.pad, c.reflect};
+  Tensor y = make_tensor(dev, ops::conv2d_output_shape(x.shape, w.shape, p), "y");
+  Tensor dx = make_tensor(dev, x.shape, "dx"), dw = make_tensor(dev, w.shape, "dw");
+  dev.profiler().clear();
+  dev.set_profiling(true);
+  Recorder rec(dev);
+  ops::conv2d_forward(rec, x, w, Tensor{}, y, p);
+  ops::conv2d_backward(rec, x, w, y, dx, dw, Tensor{}, p);
+  rec.run();
+  dev.set_profiling(false);
+  std::set<std::string> names;
+  for (const auto& e : dev.profiler().events()) names.insert(e.kernel);
+  dev.profiler().clear();
+  return names;
+}
+
+TEST_F(Conv2d, TiledMatchesReference) {
+  if (!dev.info().timestamps) GTEST_SKIP() << "no timestamps to list the kernels with";
+  // By default a CPU device takes the register-tiled kernels; forced, only the tiled ones run.
+  const std::set<std::string> tiled{"conv2d_tiled", "conv2d_tiled_dgrad", "conv2d_tiled_wgrad"};
+  if (!dev.info().gpu_kernels()) {
+    EXPECT_FALSE(kernels_run(dev, kCases[0]).count("conv2d_tiled"));
+  }
+  ops::conv2d_force_tiled(1);
+  EXPECT_EQ(kernels_run(dev, kCases[0]), tiled);
+  for (const Case& c : kCases) check_vulkan(dev, c);
+  const Case wide[] = {{1, 5, 9, 30, 70, 3, 1, 1, false, true}, {2, 3, 11, 13, 33, 3, 2, 1, true, false}};
+  for (const Case& c : wide) check_vulkan(dev, c);  // 64-row tiles, a partial second one
+  for (int splits : {2, 3}) {
+    SCOPED_TRACE("splits " + std::to_string(splits));
+    ops::conv2d_force_split_k(splits);
+    for (const Case& c : {kCases[0], kCases[1], kCases[3], kCases[7], kCases[17], wide[1]}) check_vulkan(dev, c);
+  }
+  ops::conv2d_force_split_k(0);
+  ops::conv2d_force_tiled(2);
+  for (const Case& c : {kCases[0], kCases[3], kCases[6], kCases[18], wide[0], wide[1]}) check_vulkan(dev, c);
+  ops::conv2d_force_tiled(-1);
 }
 
 TEST_F(Conv2d, ReferenceBackwardMatchesFiniteDifferences) {

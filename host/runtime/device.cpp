@@ -19,10 +19,18 @@ static bool env_on(const char* name) {
 
 std::string DeviceInfo::summary() const {
   char buf[512];
-  std::snprintf(buf, sizeof buf, "%s (%s), driver %s, Vulkan %u.%u, subgroup %u%s", name.c_str(),
+  std::snprintf(buf, sizeof buf, "%s (%s), driver %s, Vulkan %u.%u, subgroup %u%s%s", name.c_str(),
                 type.c_str(), driver.c_str(), VK_API_VERSION_MAJOR(api_version),
-                VK_API_VERSION_MINOR(api_version), subgroup_size, float_atomic_add ? ", float atomics" : "");
+                VK_API_VERSION_MINOR(api_version), subgroup_size, float_atomic_add ? ", float atomics" : "",
+                kernels == KernelChoice::Gpu ? ", GPU kernels forced" : kernels == KernelChoice::Cpu ? ", CPU kernels forced" : "");
   return buf;
+}
+
+KernelChoice parse_kernel_choice(const std::string& text, const std::string& source) {
+  if (text.empty() || text == "auto") return KernelChoice::Auto;
+  if (text == "gpu") return KernelChoice::Gpu;
+  if (text == "cpu") return KernelChoice::Cpu;
+  fail(source, " takes auto, gpu or cpu, not '", text, "'");
 }
 
 static VKAPI_ATTR VkBool32 VKAPI_CALL on_debug_message(VkDebugUtilsMessageSeverityFlagBitsEXT sev,
@@ -152,6 +160,9 @@ Device::Device(const DeviceOptions& opts) {
   std::memcpy(info_.pipeline_cache_uuid, p.pipelineCacheUUID, 16);
   info_.api_version = p.apiVersion;
   info_.subgroup_size = sg.subgroupSize;
+  info_.subgroup_arithmetic = (sg.supportedStages & VK_SHADER_STAGE_COMPUTE_BIT) &&
+                              (sg.supportedOperations & VK_SUBGROUP_FEATURE_ARITHMETIC_BIT);
+  if (const char* k = std::getenv("VKDBA_KERNELS")) info_.kernels = parse_kernel_choice(k, "VKDBA_KERNELS");
   info_.max_storage_range = p.limits.maxStorageBufferRange;
   info_.max_texel_elements = p.limits.maxTexelBufferElements;
   info_.min_storage_align = p.limits.minStorageBufferOffsetAlignment;

@@ -28,6 +28,13 @@ struct DeviceOptions {
   std::string pipeline_cache;
 };
 
+// Which kernel variants the ops pick. Auto: by the device's properties (the GPU variants, such
+// as shared-memory tiles and subgroup reductions, where the device is not a CPU); Gpu: the GPU
+// variants wherever the device can run them (how they are tested on lavapipe); Cpu: the
+// variants tuned for a CPU device. $VKDBA_KERNELS=auto|gpu|cpu sets it at start.
+enum class KernelChoice { Auto, Gpu, Cpu };
+KernelChoice parse_kernel_choice(const std::string& text, const std::string& source);
+
 struct DeviceInfo {
   std::string name, driver, type;
   uint32_t vendor_id = 0, device_id = 0, driver_version = 0, subgroup_size = 0, api_version = 0;
@@ -40,6 +47,10 @@ struct DeviceInfo {
   float timestamp_period_ns = 0;
   bool timestamps = false;
   bool float_atomic_add = false;  // VK_EXT_shader_atomic_float on storage buffers
+  bool subgroup_arithmetic = false;  // subgroupAdd and friends in compute shaders
+  KernelChoice kernels = KernelChoice::Auto;
+  // Whether an op takes its GPU variant (one the device can run: the caller checks that).
+  bool gpu_kernels() const { return kernels == KernelChoice::Gpu || (kernels == KernelChoice::Auto && !is_cpu); }
   // A shader family's name with its float-atomic variant where the device has the feature.
   std::string atomic_variant(const std::string& shader, const std::string& suffix = "_fatomic") const {
     return float_atomic_add ? shader + suffix : shader;
@@ -69,6 +80,8 @@ class Device {
   // to `bytes`, or restores the driver's limits with 0, so the split paths of the ops
   // (host/runtime/split.h) run on any device; $VKDBA_MAX_BINDING_BYTES sets it at start.
   void set_binding_limit(uint64_t bytes);
+  // Tests: the kernel variants the ops pick from now on (see KernelChoice).
+  void set_kernel_choice(KernelChoice k) { info_.kernels = k; }
 
   // Memory placement: host-visible device memory when the driver has plenty of it (lavapipe,
   // resizable BAR), else device-local memory reached through staging copies.
