@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <set>
 
 #include "host/common/safetensors.h"
 #include "kernels/basic.h"
@@ -127,6 +128,69 @@ TEST_F(Runtime, ProfilerTraceHasOneEventPerDispatch) {
   EXPECT_NE(table.find("reduce"), std::string::npos) << table;
   EXPECT_EQ(s.download()[0], 5000.0f);
   dev.profiler().clear();
+}
+
+// Bracket mode times every dispatch but keeps the step's barriers (serial mode adds one before
+// every dispatch); its events follow each other without overlap, and the trace and the table
+// list every kernel.
+TEST_F(Runtime, BracketProfilingKeepsTheBarriersAndListsTheKernels) {
+  if (!dev.info().timestamps) GTEST_SKIP() << "no timestamps on this queue";
+  const bool prof = dev.profiling();
+  const ProfileMode mode = dev.profile_mode();
+  Tensor a = make_tensor(dev, {5000}, "a"), b = make_tensor(dev, {5000}, "b"), c = make_tensor(dev, {5000}, "c");
+  Tensor s = make_tensor(dev, {1}, "s");
+  auto record = [&](ProfileMode m) {
+    dev.set_profile_mode(m);
+    dev.set_profiling(true);
+    dev.profiler().clear();
+    Recorder rec(dev);
+    ops::fill(rec, a, 1);
+    ops::fill(rec, b, 2);
+    ops::axpby(rec, 1, a, 1, b, c);          // one barrier: reads a and b
+    ops::reduce(rec, c, s, ops::ReduceOp::Sum);  // one more (two dispatches: one more within)
+    rec.run();
+    dev.set_profiling(prof);
+    dev.set_profile_mode(mode);
+    return std::make_pair(rec.barriers(), rec.dispatches());
+  };
+  const auto serial = record(ProfileMode::Serial);
+  const auto bracket = record(ProfileMode::Bracket);
+  EXPECT_EQ(serial.first, serial.second - 1);
+  EXPECT_EQ(bracket.first, 3u);
+  EXPECT_EQ(s.download()[0], 15000.0f);
+  const auto& ev = dev.profiler().events();
+  ASSERT_EQ(ev.size(), bracket.second);
+  for (size_t i = 1; i < ev.size(); ++i) {
+    EXPECT_GE(ev[i].dur_us, 0.0);
+    EXPECT_GE(ev[i].start_us + 1e-6, ev[i - 1].start_us + ev[i - 1].dur_us) << "event " << i << " overlaps";
+  }
+  auto j = nlohmann::json::parse(dev.profiler().chrome_trace_json());
+  std::set<std::string> names;
+  for (auto& e : j["traceEvents"]) names.insert(e["name"].get<std::string>());
+  EXPECT_EQ(names, (std::set<std::string>{"fill", "eltwise", "reduce"}));
+  const std::string table = dev.profiler().table();
+  for (const auto& n : names) EXPECT_NE(table.find(n), std::string::npos) << table;
+  dev.profiler().clear();
+}
+
+TEST_F(Runtime, KernelChoiceAndSubgroupArithmetic) {
+  EXPECT_TRUE(dev.info().subgroup_arithmetic);  // every reduction needs it; the device refuses without
+  EXPECT_EQ(parse_kernel_choice("gpu", "VKDBA_KERNELS"), KernelChoice::Gpu);
+  EXPECT_EQ(parse_kernel_choice("", "VKDBA_KERNELS"), KernelChoice::Auto);
+  try {
+    parse_kernel_choice("fast", "VKDBA_KERNELS");
+    ADD_FAILURE() << "'fast' was accepted";
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "VKDBA_KERNELS takes auto, gpu or cpu, not 'fast'");
+  }
+  const KernelChoice k = dev.info().kernels;
+  dev.set_kernel_choice(KernelChoice::Gpu);
+  EXPECT_TRUE(dev.info().gpu_kernels());
+  dev.set_kernel_choice(KernelChoice::Cpu);
+  EXPECT_FALSE(dev.info().gpu_kernels());
+  dev.set_kernel_choice(KernelChoice::Auto);
+  EXPECT_EQ(dev.info().gpu_kernels(), !dev.info().is_cpu);
+  dev.set_kernel_choice(k);
 }
 
 TEST_F(Runtime, ArenaReusesMemory) {

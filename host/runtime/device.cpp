@@ -67,6 +67,15 @@ static int type_rank(VkPhysicalDeviceType t) {
 Device::Device(const DeviceOptions& opts) {
   validation_ = opts.validation || env_on("VKDBA_VALIDATION");
   const bool want_profiling = opts.profiling || env_on("VKDBA_PROFILE");
+  profile_mode_ = opts.profile_mode;
+  for (const char* var : {"VKDBA_PROFILE", "VKDBA_PROFILE_MODE"}) {
+    const char* v = std::getenv(var);
+    if (!v || !*v) continue;
+    const std::string m = v;
+    if (m == "bracket") profile_mode_ = ProfileMode::Bracket;
+    else if (m == "serial") profile_mode_ = ProfileMode::Serial;
+    else if (std::strcmp(var, "VKDBA_PROFILE_MODE") == 0) fail(var, " takes serial or bracket, not '", m, "'");
+  }
 
   // Instance, with the validation layer when asked for and installed.
   uint32_t nl = 0;
@@ -160,6 +169,7 @@ Device::Device(const DeviceOptions& opts) {
   std::memcpy(info_.pipeline_cache_uuid, p.pipelineCacheUUID, 16);
   info_.api_version = p.apiVersion;
   info_.subgroup_size = sg.subgroupSize;
+  // Every reduction (batch norm, losses, BA accumulation, bias gradients) sums in subgroups first.
   info_.subgroup_arithmetic = (sg.supportedStages & VK_SHADER_STAGE_COMPUTE_BIT) &&
                               (sg.supportedOperations & VK_SUBGROUP_FEATURE_ARITHMETIC_BIT);
   if (const char* k = std::getenv("VKDBA_KERNELS")) info_.kernels = parse_kernel_choice(k, "VKDBA_KERNELS");
@@ -207,6 +217,9 @@ Device::Device(const DeviceOptions& opts) {
   auto has_ext = [&](const char* n) {
     return std::any_of(exts.begin(), exts.end(), [&](auto& e) { return std::strcmp(e.extensionName, n) == 0; });
   };
+  if (!info_.subgroup_arithmetic)
+    fail("device ", info_.name, " lacks subgroup arithmetic in compute shaders (VK_SUBGROUP_FEATURE_ARITHMETIC_BIT), ",
+         "which vkdba's reductions need");
   if (!has_ext(VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME))
     fail("device ", info_.name, " lacks ", VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME, ", which vkdba needs");
   std::vector<const char*> dexts = {VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME};
@@ -275,7 +288,7 @@ Device::Device(const DeviceOptions& opts) {
   profiling_ = want_profiling && info_.timestamps;
   if (opts.log)
     std::fprintf(stderr, "vkdba: device %s%s%s\n", info_.summary().c_str(), validation_ ? ", validation on" : "",
-                 profiling_ ? ", profiling on" : "");
+                 profiling_ ? (profile_mode_ == ProfileMode::Bracket ? ", profiling on (bracket)" : ", profiling on (serial)") : "");
   // Last: it may start building the pipelines an earlier run of this program used.
   pipelines_ = std::make_unique<PipelineCache>(*this, opts.pipeline_cache, opts.log);
 }

@@ -15,13 +15,22 @@ namespace vkdba {
 class PipelineCache;
 class Profiler;
 
+// How profiling times dispatches. Serial: a barrier before every dispatch, so each timestamp
+// pair measures that dispatch alone (the step runs slower: nothing overlaps). Bracket:
+// timestamps only, the step's barriers as without profiling; a dispatch's time is then how far
+// it moved the queue's completion forward (from the later of its start and the previous
+// dispatch's end to its end), so the times add up to the step's device time.
+enum class ProfileMode { Serial, Bracket };
+
 struct DeviceOptions {
   // Device by index or name substring; empty = $VKDBA_DEVICE, else discrete > integrated > CPU.
   std::string select;
   // Khronos validation layer (if installed); also on when $VKDBA_VALIDATION=1.
   bool validation = false;
-  // Timestamp every dispatch; also on when $VKDBA_PROFILE=1.
+  // Timestamp every dispatch; also on when $VKDBA_PROFILE=1 (or =serial, =bracket: the mode).
   bool profiling = false;
+  // $VKDBA_PROFILE_MODE=serial|bracket overrides it (for tools that switch profiling on).
+  ProfileMode profile_mode = ProfileMode::Serial;
   bool log = true;  // print the chosen device, driver and subgroup size to stderr
   // Pipeline cache on disk: a directory, "off", or empty for $VKDBA_PIPELINE_CACHE, then
   // $XDG_CACHE_HOME/vkdba or ~/.cache/vkdba (host/runtime/pipeline_disk.h).
@@ -75,6 +84,8 @@ class Device {
   Profiler& profiler() { return *profiler_; }
   bool profiling() const { return profiling_; }
   void set_profiling(bool on) { profiling_ = on && info_.timestamps; }
+  ProfileMode profile_mode() const { return profile_mode_; }
+  void set_profile_mode(ProfileMode m) { profile_mode_ = m; }
   bool validation_enabled() const { return validation_; }
   // Lowers the bytes one binding may span (storage range, and texel range at 4 bytes a texel)
   // to `bytes`, or restores the driver's limits with 0, so the split paths of the ops
@@ -113,6 +124,7 @@ class Device {
   VkCommandPool pool_ = VK_NULL_HANDLE;
   VkPhysicalDeviceMemoryProperties mem_{};
   bool host_visible_ = true, validation_ = false, profiling_ = false;
+  ProfileMode profile_mode_ = ProfileMode::Serial;
   uint64_t driver_storage_range_ = 0, driver_texel_elements_ = 0;
   uint64_t allocated_ = 0, peak_ = 0;
   std::unique_ptr<PipelineCache> pipelines_;

@@ -41,6 +41,7 @@ void Recorder::begin_chunk() {
   bi.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
   VK_CHECK(vkBeginCommandBuffer(c.cb, &bi));
   profiling_ = dev_.profiling();
+  serialise_ = profiling_ && dev_.profile_mode() == ProfileMode::Serial;
   if (profiling_) {
     VkQueryPoolCreateInfo qi{VK_STRUCTURE_TYPE_QUERY_POOL_CREATE_INFO};
     qi.queryType = VK_QUERY_TYPE_TIMESTAMP;
@@ -84,7 +85,7 @@ void Recorder::track(const std::vector<Range>& reads, const std::vector<Range>& 
       if (s.buf == r.buf && s.lo < r.hi && r.lo < s.hi) return true;
     return false;
   };
-  bool need = profiling_ && chunk_dispatches_ > 0;  // profiling times each dispatch alone
+  bool need = serialise_ && chunk_dispatches_ > 0;  // serial profiling times each dispatch alone
   for (auto& r : reads) need = need || hit(written_, r);
   for (auto& w : writes) need = need || hit(written_, w) || hit(read_, w);
   if (need) {
@@ -237,12 +238,21 @@ void Recorder::run() {
     double offset = 0;
     for (auto& e : prof.events()) offset = std::max(offset, e.start_us + e.dur_us);
     const double ns = dev_.info().timestamp_period_ns;
+    const bool bracket = dev_.profile_mode() == ProfileMode::Bracket;
+    uint64_t prev_end = base;  // bracket: the queue's completion so far (chunks run in order)
     for (size_t ci = 0; ci < chunks_.size(); ++ci)
       for (size_t i = 0; i < chunks_[ci].labels.size() && !stamps[ci].empty(); ++i) {
         auto& l = chunks_[ci].labels[i];
-        ProfileEvent e{l.kernel, l.cost.shape, l.cost.flops, l.cost.bytes,
-                       offset + (stamps[ci][2 * i] - base) * ns / 1000.0,
-                       (stamps[ci][2 * i + 1] - stamps[ci][2 * i]) * ns / 1000.0};
+        uint64_t t0 = stamps[ci][2 * i], t1 = stamps[ci][2 * i + 1];
+        if (bracket) {
+          // A top-of-pipe stamp is taken as soon as the dispatch is reached, possibly long
+          // before the work ahead of it ends: its own time starts when both have happened.
+          t0 = std::max(t0, prev_end);
+          t1 = std::max(t1, t0);
+          prev_end = t1;
+        }
+        ProfileEvent e{l.kernel, l.cost.shape, l.cost.flops, l.cost.bytes, offset + (t0 - base) * ns / 1000.0,
+                       (t1 - t0) * ns / 1000.0};
         prof.add(std::move(e));
       }
   }

@@ -107,7 +107,7 @@ class Recorder {
   std::vector<std::shared_ptr<Buffer>> keep_;
   uint32_t chunk_dispatches_ = 0;
   double chunk_flops_ = 0;
-  bool profiling_ = false;
+  bool profiling_ = false, serialise_ = false;
   size_t total_dispatches_ = 0, total_barriers_ = 0, total_submits_ = 0;
 };
 
