@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
-"""The peer of vkdba's training step in PyTorch (CPU): a Monodepth2-like step with the same
+"""The peer of vkdba's training step in PyTorch (CPU, or CUDA with --device cuda): a Monodepth2-like step with the same
 networks as host/model (ResNet-18 encoder + depth decoder, pose encoder + decoder), inverse
 warping of two sources at four scales, SSIM + L1 photometric loss with the per-pixel minimum,
 edge-aware smoothness, backward and Adam. Prints the median step time.
 
-usage: bench_step_torch.py [--preset cpu|paper] [--batch 4] [--steps 5] [--threads 2]
+usage: bench_step_torch.py [--preset cpu|paper] [--batch 4] [--steps 5] [--threads 2] [--device cpu|cuda]
 """
 import argparse
 import os
@@ -53,7 +53,8 @@ def pose_matrix(v):
 
 def warp(src, depth, R, t, K):
     B, _, H, W = src.shape
-    ys, xs = torch.meshgrid(torch.arange(H, dtype=src.dtype), torch.arange(W, dtype=src.dtype), indexing="ij")
+    ys, xs = torch.meshgrid(torch.arange(H, dtype=src.dtype, device=src.device),
+                            torch.arange(W, dtype=src.dtype, device=src.device), indexing="ij")
     pix = torch.stack([xs, ys, torch.ones_like(xs)], 0).view(1, 3, -1)
     rays = torch.linalg.inv(K) @ pix
     X = R @ (rays * depth.view(B, 1, -1)) + t.view(B, 3, 1)
@@ -75,17 +76,23 @@ def main():
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default="cpu", help="cpu, or cuda (timed with the device synchronised)")
     a = ap.parse_args()
+    if a.device == "cuda" and not torch.cuda.is_available():
+        sys.exit("bench_step_torch: --device cuda, but this PyTorch sees no CUDA device")
+    dev = torch.device(a.device)
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
     torch.set_num_threads(a.threads)
     p = PRESETS[a.preset]
     g.ENC, g.DEC, g.POSE_CH = p["enc"], p["dec"], p["pose_ch"]
     B, H, W, S = a.batch, p["H"], p["W"], 2
-    m = g.Model()
+    m = g.Model().to(dev)
     opt = torch.optim.Adam(m.parameters(), lr=2e-4)
-    frames = torch.rand(B, S + 1, 3, H, W)
-    K = torch.tensor([[0.58 * W, 0, W / 2], [0, 1.92 * H, H / 2], [0, 0, 1.0]]).expand(B, 3, 3)
+    frames = torch.rand(B, S + 1, 3, H, W, device=dev)
+    K = torch.tensor([[0.58 * W, 0, W / 2], [0, 1.92 * H, H / 2], [0, 0, 1.0]], device=dev).expand(B, 3, 3)
     times = []
     for it in range(a.steps + 1):
+        sync()
         t0 = time.perf_counter()
         target = frames[:, 0]
         disps = m.depth(m.encoder((target - 0.45) / 0.225), (H, W))
@@ -107,10 +114,12 @@ def main():
         opt.zero_grad()
         loss.backward()
         opt.step()
+        sync()
         if it > 0:  # the first step warms up
             times.append(time.perf_counter() - t0)
-    print("pytorch step %s %dx%d batch %d, %d threads: median %.3f s (min %.3f) over %d steps"
-          % (a.preset, H, W, B, a.threads, statistics.median(times), min(times), len(times)))
+    where = torch.cuda.get_device_name(dev) if dev.type == "cuda" else "%d threads" % a.threads
+    print("pytorch step %s %dx%d batch %d, %s: median %.3f s (min %.3f) over %d steps"
+          % (a.preset, H, W, B, where, statistics.median(times), min(times), len(times)))
 
 
 if __name__ == "__main__":
