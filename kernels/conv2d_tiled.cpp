@@ -22,12 +22,13 @@ uint64_t shared_bytes(const TiledTiles& t) { return 4ull * t.bk * ((t.bm + 1) + 
 
 // 64 x 64 tiles of 4 x 4 per invocation (256 invocations, 8 KiB of shared memory), the common
 // shape on desktop GPUs; 128 x 128 of 8 x 8 (16 KiB) where the GEMM has enough such tiles to
-// fill a large GPU; narrower M tiles for few rows (the 1- and 2-channel heads, the
-// 3-channel stem's input gradient). The reduction step halves until the tiles fit the
-// device's shared memory, and the tile shrinks until its workgroup fits.
+// fill a large GPU; narrower M tiles for few rows (the 1-channel disparity heads, 4 x 256; the
+// 3-channel stem's input gradient). The reduction step halves until the tiles fit the device's
+// shared memory, and the tile narrows until its workgroup fits.
 TiledTiles pick_tiles(const DeviceInfo& d, uint64_t M, uint64_t NP) {
   TiledTiles t{64, 64, 16, 4, 4};
   if (g_force_tiled == 2) t = {128, 128, 16, 8, 8};
+  else if (M <= 4) t = {4, 256, 16, 1, 4};  // the disparity heads: 4 x 256, 16.5 KiB
   else if (M <= 16) t.bm = 16, t.tm = 1;
   else if (M <= 32) t.bm = 32, t.tm = 2;
   else if (M >= 128 && uint64_t(ceil_div(M, 128)) * ceil_div(NP, 128) >= 256) t = {128, 128, 16, 8, 8};
