@@ -19,10 +19,18 @@ static bool env_on(const char* name) {
 
 std::string DeviceInfo::summary() const {
   char buf[512];
-  std::snprintf(buf, sizeof buf, "%s (%s), driver %s, Vulkan %u.%u, subgroup %u%s", name.c_str(),
+  std::snprintf(buf, sizeof buf, "%s (%s), driver %s, Vulkan %u.%u, subgroup %u%s%s", name.c_str(),
                 type.c_str(), driver.c_str(), VK_API_VERSION_MAJOR(api_version),
-                VK_API_VERSION_MINOR(api_version), subgroup_size, float_atomic_add ? ", float atomics" : "");
+                VK_API_VERSION_MINOR(api_version), subgroup_size, float_atomic_add ? ", float atomics" : "",
+                kernels == KernelChoice::Gpu ? ", GPU kernels forced" : kernels == KernelChoice::Cpu ? ", CPU kernels forced" : "");
   return buf;
+}
+
+KernelChoice parse_kernel_choice(const std::string& text, const std::string& source) {
+  if (text.empty() || text == "auto") return KernelChoice::Auto;
+  if (text == "gpu") return KernelChoice::Gpu;
+  if (text == "cpu") return KernelChoice::Cpu;
+  fail(source, " takes auto, gpu or cpu, not '", text, "'");
 }
 
 static VKAPI_ATTR VkBool32 VKAPI_CALL on_debug_message(VkDebugUtilsMessageSeverityFlagBitsEXT sev,
@@ -158,6 +166,10 @@ void Device::read_device_info() {
   std::memcpy(info_.pipeline_cache_uuid, p.pipelineCacheUUID, 16);
   info_.api_version = p.apiVersion;
   info_.subgroup_size = sg.subgroupSize;
+  // Every reduction (batch norm, losses, BA accumulation, bias gradients) sums in subgroups first.
+  info_.subgroup_arithmetic = (sg.supportedStages & VK_SHADER_STAGE_COMPUTE_BIT) &&
+                              (sg.supportedOperations & VK_SUBGROUP_FEATURE_ARITHMETIC_BIT);
+  if (const char* k = std::getenv("VKDBA_KERNELS")) info_.kernels = parse_kernel_choice(k, "VKDBA_KERNELS");
   info_.max_storage_range = p.limits.maxStorageBufferRange;
   info_.max_texel_elements = p.limits.maxTexelBufferElements;
   info_.min_storage_align = p.limits.minStorageBufferOffsetAlignment;
@@ -205,6 +217,9 @@ void Device::create_logical_device() {
   auto has_ext = [&](const char* n) {
     return std::any_of(exts.begin(), exts.end(), [&](auto& e) { return std::strcmp(e.extensionName, n) == 0; });
   };
+  if (!info_.subgroup_arithmetic)
+    fail("device ", info_.name, " lacks subgroup arithmetic in compute shaders (VK_SUBGROUP_FEATURE_ARITHMETIC_BIT), ",
+         "which vkdba's reductions need");
   if (!has_ext(VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME))
     fail("device ", info_.name, " lacks ", VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME, ", which vkdba needs");
   std::vector<const char*> dexts = {VK_KHR_PUSH_DESCRIPTOR_EXTENSION_NAME};
@@ -270,6 +285,15 @@ void Device::choose_memory() {
 Device::Device(const DeviceOptions& opts) {
   validation_ = opts.validation || env_on("VKDBA_VALIDATION");
   const bool want_profiling = opts.profiling || env_on("VKDBA_PROFILE");
+  profile_mode_ = opts.profile_mode;
+  for (const char* var : {"VKDBA_PROFILE", "VKDBA_PROFILE_MODE"}) {
+    const char* v = std::getenv(var);
+    if (!v || !*v) continue;
+    const std::string m = v;
+    if (m == "bracket") profile_mode_ = ProfileMode::Bracket;
+    else if (m == "serial") profile_mode_ = ProfileMode::Serial;
+    else if (std::strcmp(var, "VKDBA_PROFILE_MODE") == 0) fail(var, " takes serial or bracket, not '", m, "'");
+  }
   create_instance(opts);
   pick_physical_device(opts);
   read_device_info();
@@ -284,7 +308,7 @@ Device::Device(const DeviceOptions& opts) {
   profiling_ = want_profiling && info_.timestamps;
   if (opts.log)
     std::fprintf(stderr, "vkdba: device %s%s%s\n", info_.summary().c_str(), validation_ ? ", validation on" : "",
-                 profiling_ ? ", profiling on" : "");
+                 profiling_ ? (profile_mode_ == ProfileMode::Bracket ? ", profiling on (bracket)" : ", profiling on (serial)") : "");
   // Last: it may start building the pipelines an earlier run of this program used.
   pipelines_ = std::make_unique<PipelineCache>(*this, opts.pipeline_cache, opts.log);
 }
