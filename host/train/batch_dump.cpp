@@ -35,7 +35,7 @@ void dump_batch(const std::string& dir, int64_t step, const TrainState& st, cons
   lr << st.lr;
   for (size_t i = 0; i < b.ids.size(); ++i) ids << (i ? "\n" : "") << b.ids[i];
   f.metadata = {{"step", std::to_string(step)}, {"epoch", std::to_string(st.epoch)},
-                {"batch_in_epoch", std::to_string(st.batch_in_epoch)}, {"lr", lr.str()}, {"ids", ids.str()}};
+                {"samples_in_epoch", std::to_string(st.samples_in_epoch)}, {"lr", lr.str()}, {"ids", ids.str()}};
   char name[40];
   std::snprintf(name, sizeof name, "batch_%06lld.safetensors", static_cast<long long>(step));
   fs::create_directories(dir);

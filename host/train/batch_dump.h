@@ -16,7 +16,7 @@ namespace vkdba::train {
 void dump_start(const std::string& dir, const graph::ParamStore& params, const TrainState& st,
                 const std::map<std::string, std::string>& config);
 // DIR/batch_<step>.safetensors (step: the optimizer step this batch was for, from 1): images and
-// images_aug [B, S, 3, H, W], K [B, 3, 3]; metadata step, epoch, batch_in_epoch, lr and ids.
+// images_aug [B, S, 3, H, W], K [B, 3, 3]; metadata step, epoch, samples_in_epoch, lr and ids.
 // With grads (the run's first step), also the step's gradient of every trainable parameter as
 // "grad.<name>": the peer's gradient is compared at weights both sides share exactly.
 void dump_batch(const std::string& dir, int64_t step, const TrainState& st, const data::Batch& b,
