@@ -78,7 +78,7 @@ std::vector<Option> run_rows() {
        one_of({"generated", "kitti", "odometry", "cityscapes"}), true, "", [](S& s, const V& v) { s.dataset = v.text; },
        [](const S& s) { return s.dataset; }},
       {"--split", "NAME|DIR|FILE",
-       "train: a shipped split (eigen_zhou, eigen_full, odom), a folder with train_files.txt and val_files.txt, or a "
+       "train: a shipped split (eigen_zhou; odom with --dataset odometry), a folder with train_files.txt and val_files.txt, or a "
        "list; eval: a folder's test_files.txt or a test list (kitti default: eigen_zhou to train, eigen to test)",
        text(), true, "", [](S& s, const V& v) { s.split = v.text; }, [](const S& s) { return s.split; }},
       {"--sequences", "A,B", "odometry sequences: eval's (default 09,10) or, with --dataset odometry, train's (00-08)",

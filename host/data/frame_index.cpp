@@ -223,7 +223,12 @@ FrameIndex build_frame_index(const IndexConfig& c) {
     }
   }
   out.from_cache = cached;
+  std::set<std::string> missing;
+  std::vector<std::string> absent;  // video folders not there at all (a drive not downloaded)
   for (Group& g : groups) {
+    std::error_code ec;
+    if (std::none_of(g.ext.begin(), g.ext.end(), [](int e) { return e >= 0; }) && !fs::is_directory(image_dir(c, g), ec))
+      absent.push_back(image_dir(c, g));
     IndexClip clip;
     clip.name = g.folder;
     clip.side = g.side;
@@ -255,7 +260,7 @@ FrameIndex build_frame_index(const IndexConfig& c) {
       if (!gone.empty()) {
         ++out.skipped;
         for (auto& p : gone)
-          if (std::find(out.missing.begin(), out.missing.end(), p) == out.missing.end()) out.missing.push_back(p);
+          if (missing.insert(p).second) out.missing.push_back(p);
         continue;
       }
       clip.centres.push_back({frame, id});
@@ -265,6 +270,9 @@ FrameIndex build_frame_index(const IndexConfig& c) {
   if (!out.missing.empty() && !c.skip_missing) {
     std::string named;
     for (size_t i = 0; i < std::min(out.missing.size(), kNamedMissing); ++i) named += "\n  " + out.missing[i];
+    if (!absent.empty())
+      named += "\n" + std::to_string(absent.size()) + " of " + std::to_string(groups.size()) +
+               " video folders do not exist, the first: " + absent.front();
     fail("split ", c.split_file, ": ", out.missing.size(), " missing frame", out.missing.size() == 1 ? "" : "s", " (",
          out.skipped, " of ", out.entries, " entries need them), the first:", named,
          "\n(--skip-missing trains on the other entries)");
