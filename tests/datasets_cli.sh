@@ -123,4 +123,11 @@ run genk.log eval --run "$T/r" --dataset kitti --data "$T/gen" --split "$T/gen/s
 run geno.log eval --run "$T/r" --dataset odometry --data "$T/gen/odometry" --sequences 09
 [ "$(json "$T/r/eval.json" "j['pose']")" = "$(json "$T/gen.json" "j['pose']")" ] ||
   { echo "--dataset odometry on the generated tree: other pose numbers"; exit 1; }
+# Training too: the same frames (with the generated data's static filter) give the same losses.
+run gtrain.log train --preset tiny --ba off --steps 2 --data "$T/gen" --run "$T/g1" --val-every 0
+run ktrain.log train --preset tiny --ba off --steps 2 --dataset kitti --data "$T/gen" --split "$T/gen/splits" \
+  --static-filter on --run "$T/g2" --val-every 0
+losses() { python3 -c "import json,sys; print([json.loads(l)['loss'] for l in open(sys.argv[1]) if '\"loss\"' in l])" "$1"; }
+[ "$(losses "$T/g1/log.jsonl")" = "$(losses "$T/g2/log.jsonl")" ] ||
+  { echo "--dataset kitti on the generated tree trained differently:"; losses "$T/g1/log.jsonl"; losses "$T/g2/log.jsonl"; exit 1; }
 echo "datasets on disk: train, eval, infer, cityscapes, --init; the dataset unchanged"
