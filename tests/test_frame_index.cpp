@@ -291,3 +291,50 @@ TEST_F(FrameIndexTest, LidarGroundTruthCacheGivesTheSameMap) {
   EXPECT_EQ(cv::norm(eval::lidar_ground_truth(root(), e, calib, cache), direct, cv::NORM_INF), 0.0);
   EXPECT_GT(fs::file_size(file), 40u);
 }
+
+TEST_F(FrameIndexTest, SourcesOnDisk) {
+  auto refused = [](const SourceOptions& o, const std::string& want) {
+    try {
+      disk_source(o);
+      ADD_FAILURE() << "accepted; expected: " << want;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(want), std::string::npos) << e.what();
+    }
+  };
+  SourceOptions o;
+  o.kind = "kitti";
+  o.data = root();
+  o.split = root();  // a folder without train_files.txt
+  refused(o, (fs::path(root()) / "train_files.txt").string() + " does not exist");
+  o.split = split_file();  // one list: no validation
+  DatasetSource s = disk_source(o);
+  EXPECT_EQ(s.train_split, split_file());
+  EXPECT_TRUE(s.val_split.empty());
+  EXPECT_FALSE(s.filter_static);
+  // Train and test: --split names the training data, the test list is the default (eigen).
+  o.testing = true;
+  s = disk_source(o);
+  EXPECT_EQ(fs::path(s.test_split).filename(), "test_files.txt");
+  EXPECT_EQ(fs::path(s.test_split).parent_path().filename(), "eigen");
+  // Odometry: the training list from each sequence's times.txt, written to the cache folder.
+  SourceOptions q;
+  q.kind = "odometry";
+  q.data = (fs::path(root()) / "odometry").string();
+  q.sequences = {"09"};
+  q.cache_dir = (*base_ / "odometry_cache").string();
+  s = disk_source(q);
+  EXPECT_EQ(s.loader_format, "odometry");
+  EXPECT_EQ(fs::path(s.train_split).parent_path(), fs::path(q.cache_dir));
+  EXPECT_EQ(read_split(s.train_split).size(), 8u);
+  q.static_filter = "on";
+  refused(q, "--static-filter on reads whole KITTI raw or Cityscapes videos");
+  q.static_filter = "";
+  q.data = root();
+  refused(q, "has no sequences/ folder");
+  SourceOptions c;
+  c.kind = "cityscapes";
+  c.data = root();
+  refused(c, "has no leftImg8bit_sequence/ folder");
+  c.data = "/nonexistent/cs";
+  refused(c, "--data /nonexistent/cs is not a folder");
+}
