@@ -236,6 +236,23 @@ TEST_F(FrameIndexTest, TheCacheIsReusedAndLivesOutsideTheDataset) {
     EXPECT_EQ(first.clips[i].centres, second.clips[i].centres);
     EXPECT_EQ(first.clips[i].K, second.clips[i].K);  // exact: written as the shortest exact text
   }
+  // A missing frame is looked for again on the next run (it may have been downloaded since).
+  const fs::path copy = *base_ / "later";
+  fs::remove_all(copy);
+  fs::copy(root(), copy, fs::copy_options::recursive);
+  const fs::path img = copy / drive(kDateA, 1) / "image_02" / "data" / "0000000005.png";
+  const fs::path kept = *base_ / "kept.png";
+  fs::rename(img, kept);
+  IndexConfig m = c;
+  m.root = copy.string();
+  m.skip_missing = true;
+  EXPECT_GT(build_frame_index(m).skipped, 0u);
+  fs::rename(kept, img);
+  const FrameIndex found = build_frame_index(m);
+  EXPECT_FALSE(found.from_cache);
+  EXPECT_EQ(found.skipped, 0u);
+  EXPECT_TRUE(build_frame_index(m).from_cache);
+  fs::remove_all(copy);
   // A damaged cache is rebuilt, not trusted.
   write_text_file(first.cache_file, "group x\n");
   const FrameIndex third = build_frame_index(c);

@@ -215,6 +215,10 @@ FrameIndex build_frame_index(const IndexConfig& c) {
   } catch (const Error&) {
     cached = false;  // unreadable: resolve again
   }
+  // A cache that recorded missing frames is not trusted: they may have been downloaded since.
+  for (const Group& g : groups)
+    for (size_t i = 0; cached && i < g.need.size(); ++i)
+      cached = g.ext[i] >= 0 || (g.frames >= 0 && g.need[i] >= g.frames);
   if (!cached) {
     resolve_files(c, groups);
     if (!out.cache_file.empty()) {
