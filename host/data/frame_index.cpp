@@ -190,6 +190,47 @@ void resolve_files(const IndexConfig& c, std::vector<Group>& groups) {
   }
 }
 
+// The group's video with the entries whose snippets are whole; the others are counted in out
+// (past an end, or missing a frame: its files added to out.missing once).
+IndexClip make_clip(const IndexConfig& c, const Group& g, FrameIndex& out, std::set<std::string>& missing) {
+  const int half = c.snippet / 2 * c.frame_stride;
+  IndexClip clip;
+  clip.name = g.folder;
+  clip.side = g.side;
+  clip.K = g.K;
+  if (!g.need.empty()) {
+    clip.first_frame = g.need.front();
+    clip.paths.resize(static_cast<size_t>(g.need.back() - g.need.front() + 1));
+  }
+  std::map<int64_t, size_t> at;
+  for (size_t i = 0; i < g.need.size(); ++i) at[g.need[i]] = i;
+  for (const auto& [frame, id] : g.centres) {
+    std::vector<std::string> gone;
+    bool outside = false;
+    for (int64_t f = frame - half; f <= frame + half; f += c.frame_stride) {
+      if (f < 0 || (g.frames >= 0 && f >= g.frames)) {
+        // A centre past the end is a missing frame; a neighbour there drops the entry.
+        if (f == frame) gone.push_back(frame_path(c, g, at.at(f), 0) + " (past the video's end)");
+        outside = true;
+        continue;
+      }
+      const size_t i = at.at(f);
+      if (g.ext[i] < 0) gone.push_back(frame_path(c, g, i, 0) + " (or .jpg)");
+      else clip.paths[static_cast<size_t>(f - clip.first_frame)] = frame_path(c, g, i, g.ext[i]);
+    }
+    if (!gone.empty()) {
+      ++out.skipped;
+      for (auto& p : gone)
+        if (missing.insert(p).second) out.missing.push_back(p);
+    } else if (outside) {
+      ++out.past_end;
+    } else {
+      clip.centres.push_back({frame, id});
+    }
+  }
+  return clip;
+}
+
 }  // namespace
 
 std::string odometry_sequence_name(const std::string& folder) {
@@ -229,46 +270,11 @@ FrameIndex build_frame_index(const IndexConfig& c) {
   out.from_cache = cached;
   std::set<std::string> missing;
   std::vector<std::string> absent;  // video folders not there at all (a drive not downloaded)
-  for (Group& g : groups) {
+  for (const Group& g : groups) {
     std::error_code ec;
     if (std::none_of(g.ext.begin(), g.ext.end(), [](int e) { return e >= 0; }) && !fs::is_directory(image_dir(c, g), ec))
       absent.push_back(image_dir(c, g));
-    IndexClip clip;
-    clip.name = g.folder;
-    clip.side = g.side;
-    clip.K = g.K;
-    if (!g.need.empty()) {
-      clip.first_frame = g.need.front();
-      clip.paths.resize(static_cast<size_t>(g.need.back() - g.need.front() + 1));
-    }
-    std::map<int64_t, size_t> at;
-    for (size_t i = 0; i < g.need.size(); ++i) at[g.need[i]] = i;
-    for (const auto& [frame, id] : g.centres) {
-      std::vector<std::string> gone;
-      bool outside = false;
-      for (int64_t f = frame - half; f <= frame + half; f += c.frame_stride) {
-        if (f < 0 || (g.frames >= 0 && f >= g.frames)) {
-          if (f == frame) gone.push_back(frame_path(c, g, at.at(f), 0) + " (past the video's end)");
-          outside = true;
-          continue;
-        }
-        const size_t i = at.at(f);
-        if (g.ext[i] < 0) gone.push_back(frame_path(c, g, i, 0) + " (or .jpg)");
-        else clip.paths[static_cast<size_t>(f - clip.first_frame)] = frame_path(c, g, i, g.ext[i]);
-      }
-      // A centre that is itself missing is a missing frame even at a video's end.
-      if (outside && gone.empty()) {
-        ++out.past_end;
-        continue;
-      }
-      if (!gone.empty()) {
-        ++out.skipped;
-        for (auto& p : gone)
-          if (missing.insert(p).second) out.missing.push_back(p);
-        continue;
-      }
-      clip.centres.push_back({frame, id});
-    }
+    IndexClip clip = make_clip(c, g, out, missing);
     if (!clip.centres.empty()) out.clips.push_back(std::move(clip));
   }
   if (!out.missing.empty() && !c.skip_missing) {
