@@ -66,6 +66,8 @@ run eval.log eval --run "$T/r" --split "$S/test_files.txt" --cache "$T/cache"
 [ "$(json "$T/r/eval.json" "j['depth']['num_images']")" = "$n_test" ] || { cat "$T/r/eval.json"; exit 1; }
 ls "$T/cache/gt"/gt_*.bin > /dev/null
 cp "$T/r/eval.json" "$T/depth1.json"
+# Without --split, eval's list is the Eigen test split, not the run's training split.
+refused "splits/eigen/test_files.txt" eval --run "$T/r"
 # Again from the ground-truth cache: the same numbers.
 run eval2.log eval --run "$T/r" --split "$S/test_files.txt" --cache "$T/cache"
 [ "$(json "$T/r/eval.json" "j['depth']['metrics']")" = "$(json "$T/depth1.json" "j['depth']['metrics']")" ] ||

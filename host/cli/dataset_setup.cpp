@@ -109,6 +109,7 @@ void check_test_frames(const Settings& a, const data::DatasetSource& src) {
   ic.root = src.root;
   ic.split_file = src.test_split;
   ic.snippet = 1;
+  ic.mention_skip = false;  // a test list is scored whole
   ic.threads = 4;  // waiting on the file system, not computing
   ic.progress = a.train.progress;
   data::build_frame_index(ic);

@@ -252,6 +252,11 @@ std::vector<Option> command_rows() {
        "eval/infer: Monodepth's flip post-processing (the mean disparity of the image's and the mirrored image's "
        "predictions)",
        flag(), false, "", [](S& s, const V&) { s.post_process = true; }, [](const S&) { return std::string(); }},
+      {"--loader-threads", "N",
+       "threads that decode, resize and augment snippets ahead of the step (one core: about 20 snippets/s at 192x640 "
+       "from KITTI's PNGs)",
+       integer(1, 256), false, "", [](S& s, const V& v) { s.train.data.threads = static_cast<int>(v.integer); },
+       [](const S& s) { return std::to_string(s.train.data.threads); }},
       {"--no-median-scaling", "", "eval: no per-image median scaling of depth (for scale-aware models)", flag(), false,
        "", [](S& s, const V&) { s.median_scaling = false; }, [](const S&) { return std::string(); }},
       {"--cache", "DIR",

@@ -285,7 +285,7 @@ FrameIndex build_frame_index(const IndexConfig& c) {
                " video folders do not exist, the first: " + absent.front();
     fail("split ", c.split_file, ": ", out.missing.size(), " missing frame", out.missing.size() == 1 ? "" : "s", " (",
          out.skipped, " of ", out.entries, " entries need them), the first:", named,
-         "\n(--skip-missing trains on the other entries)");
+         c.mention_skip ? "\n(--skip-missing trains on the other entries)" : "");
   }
   if (out.clips.empty())
     fail("split ", c.split_file, ": no entry of ", out.entries, " has all its frames under ", c.root, " (", out.skipped,

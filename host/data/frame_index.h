@@ -21,6 +21,7 @@ struct IndexConfig {
   std::string root, split_file;
   int snippet = 3, frame_stride = 1;
   bool skip_missing = false;  // train on the snippets that have all their frames
+  bool mention_skip = true;   // the error on a missing frame names --skip-missing
   std::string cache_dir;      // "": no cache
   int threads = 2;
   bool progress = true;
