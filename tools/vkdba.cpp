@@ -231,6 +231,7 @@ static void print_outcome(const EvalOutcome& e, const Settings& a, const model::
                 e.flat.mean.abs_rel, mean, e.depth.mean.a1,
                 a.depth_head ? (" (disparity head " + std::to_string(a.depth_head) + ")").c_str() : "",
                 a.post_process ? " (flip post-processing)" : "", a.median_scaling ? "" : " (no median scaling)");
+    std::printf("%s", eval::format_depth_table(e.depth).c_str());
   }
   for (auto& p : e.pose)
     std::printf("pose ATE on sequence %s: %.4f +- %.4f%s%s\n", p.sequence.c_str(), p.ate.mean, p.ate.std,
