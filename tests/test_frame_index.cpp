@@ -236,6 +236,23 @@ TEST_F(FrameIndexTest, TheCacheIsReusedAndLivesOutsideTheDataset) {
     EXPECT_EQ(first.clips[i].centres, second.clips[i].centres);
     EXPECT_EQ(first.clips[i].K, second.clips[i].K);  // exact: written as the shortest exact text
   }
+  // A missing frame is looked for again on the next run (it may have been downloaded since).
+  const fs::path copy = *base_ / "later";
+  fs::remove_all(copy);
+  fs::copy(root(), copy, fs::copy_options::recursive);
+  const fs::path img = copy / drive(kDateA, 1) / "image_02" / "data" / "0000000005.png";
+  const fs::path kept = *base_ / "kept.png";
+  fs::rename(img, kept);
+  IndexConfig m = c;
+  m.root = copy.string();
+  m.skip_missing = true;
+  EXPECT_GT(build_frame_index(m).skipped, 0u);
+  fs::rename(kept, img);
+  const FrameIndex found = build_frame_index(m);
+  EXPECT_FALSE(found.from_cache);
+  EXPECT_EQ(found.skipped, 0u);
+  EXPECT_TRUE(build_frame_index(m).from_cache);
+  fs::remove_all(copy);
   // A damaged cache is rebuilt, not trusted.
   write_text_file(first.cache_file, "group x\n");
   const FrameIndex third = build_frame_index(c);
@@ -290,4 +307,51 @@ TEST_F(FrameIndexTest, LidarGroundTruthCacheGivesTheSameMap) {
   fs::resize_file(file, fs::file_size(file) / 2);
   EXPECT_EQ(cv::norm(eval::lidar_ground_truth(root(), e, calib, cache), direct, cv::NORM_INF), 0.0);
   EXPECT_GT(fs::file_size(file), 40u);
+}
+
+TEST_F(FrameIndexTest, SourcesOnDisk) {
+  auto refused = [](const SourceOptions& o, const std::string& want) {
+    try {
+      disk_source(o);
+      ADD_FAILURE() << "accepted; expected: " << want;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(want), std::string::npos) << e.what();
+    }
+  };
+  SourceOptions o;
+  o.kind = "kitti";
+  o.data = root();
+  o.split = root();  // a folder without train_files.txt
+  refused(o, (fs::path(root()) / "train_files.txt").string() + " does not exist");
+  o.split = split_file();  // one list: no validation
+  DatasetSource s = disk_source(o);
+  EXPECT_EQ(s.train_split, split_file());
+  EXPECT_TRUE(s.val_split.empty());
+  EXPECT_FALSE(s.filter_static);
+  // Train and test: --split names the training data, the test list is the default (eigen).
+  o.testing = true;
+  s = disk_source(o);
+  EXPECT_EQ(fs::path(s.test_split).filename(), "test_files.txt");
+  EXPECT_EQ(fs::path(s.test_split).parent_path().filename(), "eigen");
+  // Odometry: the training list from each sequence's times.txt, written to the cache folder.
+  SourceOptions q;
+  q.kind = "odometry";
+  q.data = (fs::path(root()) / "odometry").string();
+  q.sequences = {"09"};
+  q.cache_dir = (*base_ / "odometry_cache").string();
+  s = disk_source(q);
+  EXPECT_EQ(s.loader_format, "odometry");
+  EXPECT_EQ(fs::path(s.train_split).parent_path(), fs::path(q.cache_dir));
+  EXPECT_EQ(read_split(s.train_split).size(), 8u);
+  q.static_filter = "on";
+  refused(q, "--static-filter on reads whole KITTI raw or Cityscapes videos");
+  q.static_filter = "";
+  q.data = root();
+  refused(q, "has no sequences/ folder");
+  SourceOptions c;
+  c.kind = "cityscapes";
+  c.data = root();
+  refused(c, "has no leftImg8bit_sequence/ folder");
+  c.data = "/nonexistent/cs";
+  refused(c, "--data /nonexistent/cs is not a folder");
 }

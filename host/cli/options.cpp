@@ -78,7 +78,7 @@ std::vector<Option> run_rows() {
        one_of({"generated", "kitti", "odometry", "cityscapes"}), true, "", [](S& s, const V& v) { s.dataset = v.text; },
        [](const S& s) { return s.dataset; }},
       {"--split", "NAME|DIR|FILE",
-       "train: a shipped split (eigen_zhou, eigen_full, odom), a folder with train_files.txt and val_files.txt, or a "
+       "train: a shipped split (eigen_zhou; odom with --dataset odometry), a folder with train_files.txt and val_files.txt, or a "
        "list; eval: a folder's test_files.txt or a test list (kitti default: eigen_zhou to train, eigen to test)",
        text(), true, "", [](S& s, const V& v) { s.split = v.text; }, [](const S& s) { return s.split; }},
       {"--sequences", "A,B", "odometry sequences: eval's (default 09,10) or, with --dataset odometry, train's (00-08)",
@@ -261,6 +261,11 @@ std::vector<Option> command_rows() {
        "eval/infer: Monodepth's flip post-processing (the mean disparity of the image's and the mirrored image's "
        "predictions)",
        flag(), false, "", [](S& s, const V&) { s.post_process = true; }, [](const S&) { return std::string(); }},
+      {"--loader-threads", "N",
+       "threads that decode, resize and augment snippets ahead of the step (one core: about 20 snippets/s at 192x640 "
+       "from KITTI's PNGs)",
+       integer(1, 256), false, "", [](S& s, const V& v) { s.train.data.threads = static_cast<int>(v.integer); },
+       [](const S& s) { return std::to_string(s.train.data.threads); }},
       {"--no-median-scaling", "", "eval: no per-image median scaling of depth (for scale-aware models)", flag(), false,
        "", [](S& s, const V&) { s.median_scaling = false; }, [](const S&) { return std::string(); }},
       {"--cache", "DIR",
