@@ -127,6 +127,11 @@ if(VKDBA_MPI)
            COMMAND ${MPIEXEC_EXECUTABLE} --oversubscribe ${MPIEXEC_NUMPROC_FLAG} 2 $<TARGET_FILE:test_mpi_train>)
   set_tests_properties(test_mpi_train PROPERTIES TIMEOUT 600 ENVIRONMENT
     "VKDBA_TEST_DATA=${CMAKE_SOURCE_DIR}/tests/data;LP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
+  # The device-local memory path (each bucket through a staging copy), on lavapipe.
+  add_test(NAME test_mpi_train_staging
+           COMMAND ${MPIEXEC_EXECUTABLE} --oversubscribe ${MPIEXEC_NUMPROC_FLAG} 2 $<TARGET_FILE:test_mpi_train>)
+  set_tests_properties(test_mpi_train_staging PROPERTIES TIMEOUT 600 ENVIRONMENT
+    "VKDBA_TEST_DATA=${CMAKE_SOURCE_DIR}/tests/data;LP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;VKDBA_FORCE_STAGING=1")
   # A rank that fails ends the job naming itself; the last checkpoint stays.
   add_test(NAME mpi_rank_failure
            COMMAND bash ${CMAKE_SOURCE_DIR}/tests/mpi/rank_failure.sh ${MPIEXEC_EXECUTABLE} $<TARGET_FILE:test_mpi_train>)

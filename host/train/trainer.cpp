@@ -339,6 +339,25 @@ void Trainer::write_profile() {
   std::cerr << "\nprofile of step " << st_.step << ": " << base.string() << ".txt, " << base.string() << ".json\n";
 }
 
+// The step's log line (rank 0 writes it); returns the step's time in MPI and starts the next's.
+double Trainer::log_step(io::AppendFile& log, const std::map<std::string, double>& terms, double ms, double time_s) {
+  nlohmann::json j;
+  j["step"] = st_.step;
+  j["epoch"] = st_.epoch;
+  j["lr"] = st_.lr;
+  for (auto& [k, v] : terms) j[k] = v;
+  j["step_ms"] = ms;
+  j["time_s"] = time_s;
+  if (comm_.size > 1) {
+    j["world_size"] = comm_.size;
+    j["allreduce_ms"] = allreduce_ms_;
+  }
+  const double wait = std::exchange(allreduce_ms_, 0.0);
+  allreduce_total_ms_ += wait;
+  if (comm_.root()) checked_write([&] { log.write_line(j.dump()); });
+  return wait;
+}
+
 // Every rank starts from rank 0's weights (a resumed run's are the same file's anyway), so a
 // difference in initialisation can never split the ranks apart.
 void Trainer::sync_start() {
@@ -377,7 +396,7 @@ TrainSummary Trainer::run() {
   const auto t0 = Clock::now();
   const double before = st_.train_seconds;
   std::vector<double> step_ms;
-  double allreduce_total = 0;
+  allreduce_total_ms_ = 0;
   // The bar counts steps to the first limit: the epochs', --steps', or the time's (estimated
   // from the first steps).
   int64_t total = static_cast<int64_t>(cfg_.epochs) * static_cast<int64_t>(loader.batches_per_epoch());
@@ -417,20 +436,7 @@ TrainSummary Trainer::run() {
       }
       step_ms.push_back(ms);
       st_.samples_in_epoch += static_cast<int64_t>(lc.batch) * comm_.size;
-      nlohmann::json j;
-      j["step"] = st_.step;
-      j["epoch"] = st_.epoch;
-      j["lr"] = st_.lr;
-      for (auto& [k, v] : terms) j[k] = v;
-      j["step_ms"] = ms;
-      j["time_s"] = before + seconds_since(t0);
-      if (comm_.size > 1) {
-        j["world_size"] = comm_.size;
-        j["allreduce_ms"] = allreduce_ms_;
-      }
-      allreduce_total += allreduce_ms_;
-      const double wait_ms = std::exchange(allreduce_ms_, 0.0);
-      if (comm_.root()) checked_write([&] { log.write_line(j.dump()); });
+      const double wait_ms = log_step(log, terms, ms, before + seconds_since(t0));
       sum.last_loss = terms["loss"];
       if (bar && step_ms.size() == 3 && cfg_.minutes > 0) {
         // A time limit: estimate its step count from the first steps.
@@ -474,7 +480,7 @@ TrainSummary Trainer::run() {
   sum.seconds = seconds_since(t0);
   sum.checkpoint = ckpt;
   sum.world_size = comm_.size;
-  if (!step_ms.empty()) sum.mean_allreduce_ms = allreduce_total / static_cast<double>(step_ms.size());
+  if (!step_ms.empty()) sum.mean_allreduce_ms = allreduce_total_ms_ / static_cast<double>(step_ms.size());
   add_measurements(sum, step_ms);
   return sum;
 }

@@ -128,12 +128,14 @@ class Trainer {
   void add_measurements(TrainSummary& sum, const std::vector<double>& step_ms) const;
   bool forward_backward();
   int culprit_rank(bool found) const;
+  double log_step(io::AppendFile& log, const std::map<std::string, double>& terms, double ms, double time_s);
   void sync_start();
   Device& dev_;
   TrainConfig cfg_;
   dist::Comm comm_;
   std::unique_ptr<dist::GradientReducer> reducer_;  // with several ranks
   double allreduce_ms_ = 0;  // time in MPI since the last step's log line
+  double allreduce_total_ms_ = 0;  // in this run
   graph::ParamStore params_;
   std::unique_ptr<model::TrainModel> model_;
   TrainState st_;
