@@ -227,6 +227,13 @@ void Recorder::wait(size_t mark) {
   }
 }
 
+bool Recorder::finished(size_t mark) const {
+  // A fence's signal covers every earlier submit on the queue: the last one says for all.
+  if (mark == 0 || mark > chunks_.size()) return mark == 0;
+  const Chunk& c = chunks_[mark - 1];
+  return c.submitted && vkGetFenceStatus(dev_.handle(), c.fence) == VK_SUCCESS;
+}
+
 void Recorder::run() {
   if (!chunks_.empty() && !chunks_.back().submitted) submit_chunk();
   std::vector<ProfileEvent> events;

@@ -84,6 +84,8 @@ class Recorder {
   size_t flush();
   // Waits until the work recorded before flush() returned mark has finished.
   void wait(size_t mark);
+  // Whether it has, without waiting.
+  bool finished(size_t mark) const;
   size_t dispatches() const { return total_dispatches_; }
   size_t barriers() const { return total_barriers_; }
   size_t submits() const { return total_submits_; }

@@ -253,8 +253,10 @@ void GradientReducer::run_step(Recorder& rec, const std::function<void()>& after
   rec.wait(mark_of(N - 1));
   if (after_forward) after_forward();
   wait_ms_ = 0;
+  overlapped_ = 0;
   for (const Bucket& b : buckets_) {
     rec.wait(mark_of(b.ready_step));
+    overlapped_ += !rec.finished(marks.back().second);
     wait_ms_ += reduce_bucket(comm_, params_.grads(), b);
   }
   rec.run();

@@ -79,6 +79,8 @@ class GradientReducer {
   // loss is not finite stops there and names itself, instead of spreading NaN to every rank.
   void run_step(Recorder& rec, const std::function<void()>& after_forward = {});
   double wait_ms() const { return wait_ms_; }  // the last step's time in MPI_Allreduce
+  // Of the last step's buckets, those whose allreduce started while backward was still running.
+  int overlapped() const { return overlapped_; }
   const std::vector<Bucket>& buckets() const { return buckets_; }
 
  private:
@@ -87,6 +89,7 @@ class GradientReducer {
   Comm comm_;
   std::vector<Bucket> buckets_;
   double wait_ms_ = 0;
+  int overlapped_ = 0;
 };
 
 // The mean over ranks of t, in place (download, allreduce, upload where the memory is not

@@ -92,6 +92,7 @@ bool Trainer::forward_backward() {
     return false;
   }
   allreduce_ms_ += reducer_->wait_ms();
+  overlapped_ = reducer_->overlapped();
   Recorder rec(dev_);
   ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
   rec.run();
@@ -351,6 +352,8 @@ double Trainer::log_step(io::AppendFile& log, const std::map<std::string, double
   if (comm_.size > 1) {
     j["world_size"] = comm_.size;
     j["allreduce_ms"] = allreduce_ms_;
+    j["buckets"] = reducer_->buckets().size();
+    j["buckets_overlapped"] = overlapped_;
   }
   const double wait = std::exchange(allreduce_ms_, 0.0);
   allreduce_total_ms_ += wait;

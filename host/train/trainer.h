@@ -136,6 +136,7 @@ class Trainer {
   std::unique_ptr<dist::GradientReducer> reducer_;  // with several ranks
   double allreduce_ms_ = 0;  // time in MPI since the last step's log line
   double allreduce_total_ms_ = 0;  // in this run
+  int overlapped_ = 0;  // the last step's buckets reduced while backward still ran
   graph::ParamStore params_;
   std::unique_ptr<model::TrainModel> model_;
   TrainState st_;

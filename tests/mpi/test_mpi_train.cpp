@@ -125,6 +125,16 @@ TEST_F(MpiTrain, OneStepAveragesTheGradientsOfTheRanksShares) {
   const auto sum = t.run();
   EXPECT_EQ(sum.steps, 1);
   EXPECT_EQ(sum.world_size, 2);
+  if (world().root()) {
+    // What the log says of the step's buckets (8 KiB each here): how many were reduced while
+    // backward still ran (a measurement, not a check: it depends on the machine's timing).
+    const auto log = eval::read_json_lines((root() / "step" / "log.jsonl").string());
+    EXPECT_EQ(log.size(), 1u);
+    for (auto& j : log) {
+      EXPECT_GT(j.value("buckets", 0), 2);
+      std::printf("buckets reduced while backward ran: %d of %d\n", j.value("buckets_overlapped", -1), j.value("buckets", 0));
+    }
+  }
   const std::vector<float> averaged = t.params().grads().download();
   const std::vector<float> after = t.params().values().view(0, {t.params().trainable_elems()}).download();
   const std::vector<float> stats = t.params().buffers().download();
