@@ -194,8 +194,8 @@ std::vector<Bucket> plan_buckets(const graph::Executor& ex, const graph::ParamSt
   const int64_t limit = std::max<int64_t>(64, static_cast<int64_t>(bucket_bytes / 4));
   std::vector<Bucket> out;
   for (int e : order) {
-    const int64_t off = params.entry(e).offset;
-    if (out.empty() || off - out.back().begin >= limit) out.push_back({off, off, N});
+    const int64_t off = params.entry(e).offset, n = (shape_numel(params.entry(e).shape) + 63) / 64 * 64;
+    if (out.empty() || (off > out.back().begin && off + n - out.back().begin > limit)) out.push_back({off, off, N});
     out.back().ready_step = std::max(out.back().ready_step, ready[static_cast<size_t>(e)]);
   }
   for (size_t k = 0; k < out.size(); ++k) out[k].end = k + 1 < out.size() ? out[k + 1].begin : params.trainable_elems();

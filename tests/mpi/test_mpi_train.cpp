@@ -238,6 +238,14 @@ TEST_F(MpiTrain, BucketsCoverTheGradientOnceInBackwardOrder) {
   EXPECT_EQ(ranges.front().first, 0);
   EXPECT_EQ(ranges.back().second, t.params().trainable_elems());
   for (size_t k = 1; k < ranges.size(); ++k) EXPECT_EQ(ranges[k].first, ranges[k - 1].second);
+  // At most bucket_bytes, unless one parameter alone is larger.
+  for (const auto& b : buckets) {
+    int64_t largest = 0;
+    for (const auto& e : t.params().entries())
+      if (e.trainable && e.offset >= b.begin && e.offset < b.end) largest = std::max(largest, shape_numel(e.shape));
+    const int64_t padded_bytes = (largest + 63) / 64 * 64 * 4;  // views are 256-byte aligned
+    EXPECT_LE(4 * (b.end - b.begin), std::max(static_cast<int64_t>(c.bucket_bytes), padded_bytes));
+  }
   // Backward finishes the last layers first: the first bucket to go is not the arena's first.
   EXPECT_GT(buckets.front().begin, 0);
   dist::barrier(world());
@@ -254,6 +262,7 @@ TEST_F(MpiTrain, ResumeByOneRankContinuesATwoRankRun) {
   }
   dist::barrier(world());  // rank 0's checkpoint is written
   if (world().root()) {
+    const TensorFile two_rank = read_safetensors((root() / "resume" / "checkpoint.safetensors").string());
     auto one = c;
     one.comm = dist::Comm::self();
     one.steps = 3;
@@ -280,6 +289,22 @@ TEST_F(MpiTrain, ResumeByOneRankContinuesATwoRankRun) {
       }
     EXPECT_EQ(steps, (std::vector<int64_t>{1, 2, 3}));
     EXPECT_EQ(worlds, (std::vector<int64_t>{2, 2, 1}));
+
+    // A checkpoint from before data parallelism counts batches of model.batch: 4 batches of B
+    // are the same position.
+    TensorFile old = two_rank;
+    old.metadata.erase("state.samples_in_epoch");
+    old.metadata.erase("state.world_size");
+    old.metadata["state.batch_in_epoch"] = "4";
+    old.metadata.erase("crc32");
+    auto legacy = one;
+    legacy.run_dir = (root() / "resume_legacy").string();
+    fs::create_directories(legacy.run_dir);
+    write_safetensors((fs::path(legacy.run_dir) / "checkpoint.safetensors").string(), old);
+    ids.clear();
+    train::Trainer l(dev, legacy);
+    EXPECT_EQ(l.run().steps, 3);
+    EXPECT_EQ(ids, order[4].ids) << "a batch_in_epoch checkpoint resumed elsewhere in the epoch";
   }
   dist::barrier(world());
 }
