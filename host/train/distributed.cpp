@@ -124,7 +124,9 @@ static void in_pieces(T* data, size_t n, F&& f) {
 void allreduce_sum(const Comm& c, float* data, size_t n) {
   if (c.size == 1) return;
 #ifdef VKDBA_HAVE_MPI
-  in_pieces(data, n, [](float* p, int k) { check(MPI_Allreduce(MPI_IN_PLACE, p, k, MPI_FLOAT, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce"); });
+  in_pieces(data, n, [](float* p, int k) {
+    check(MPI_Allreduce(MPI_IN_PLACE, p, k, MPI_FLOAT, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce");
+  });
 #else
   (void)data, (void)n;
 #endif
@@ -133,7 +135,9 @@ void allreduce_sum(const Comm& c, float* data, size_t n) {
 void allreduce_sum(const Comm& c, double* data, size_t n) {
   if (c.size == 1) return;
 #ifdef VKDBA_HAVE_MPI
-  in_pieces(data, n, [](double* p, int k) { check(MPI_Allreduce(MPI_IN_PLACE, p, k, MPI_DOUBLE, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce"); });
+  in_pieces(data, n, [](double* p, int k) {
+    check(MPI_Allreduce(MPI_IN_PLACE, p, k, MPI_DOUBLE, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce");
+  });
 #else
   (void)data, (void)n;
 #endif

@@ -140,8 +140,8 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
     Recorder rec(dev_);
     graph::CheckResult r = ex.run_checked(rec);
     if (reduced && comm_.size > 1 && culprit_rank(!r.ok) != comm_.rank) dist::barrier(comm_);
-    fail("step ", st_.step + 1, comm_.size > 1 ? " (on this rank's share of the batch)" : "", ": the ", std::isfinite(out["loss"]) ? "gradient" : "loss", " is not finite (loss ",
-         out["loss"], ", gradient norm ", norm[1], "); ",
+    fail("step ", st_.step + 1, comm_.size > 1 ? " (on this rank's share of the batch)" : "", ": the ",
+         std::isfinite(out["loss"]) ? "gradient" : "loss", " is not finite (loss ", out["loss"], ", gradient norm ", norm[1], "); ",
          r.ok ? "no single op produced it when re-run op by op" : r.message(), ". The parameters were not updated; ",
          last_good());
   }
@@ -300,9 +300,10 @@ io::AppendFile Trainer::start() {
   checked_write([&] { fs::create_directories(cfg_.run_dir); });
   const std::string log_path = (fs::path(cfg_.run_dir) / "log.jsonl").string();
   if (cfg_.resume) {
+    const std::string ranks = st_.world_size == comm_.size ? ""
+        : ", trained by " + std::to_string(st_.world_size) + " ranks, now " + std::to_string(comm_.size);
     std::cerr << "resuming from " << checkpoint_path() << " at step " << st_.step << " (epoch " << st_.epoch << ", lr "
-              << st_.lr << (st_.world_size != comm_.size ? ", trained by " + std::to_string(st_.world_size) + " ranks, now " + std::to_string(comm_.size) : "")
-              << ")\n";
+              << st_.lr << ranks << ")\n";
     checked_write([&] { truncate_log(log_path, st_.step); });
     log = io::AppendFile(log_path, false);
   } else {

@@ -6,6 +6,8 @@
 // guard that stops on a non-finite loss or gradient naming the step and the first op at fault.
 // Every write is checked: a failed one (a full disk) stops the run naming the file and the
 // reason, and the last good checkpoint stays; no checkpoint holding a NaN is ever written.
+// With several ranks (host/train/distributed.h) each trains on its share of every global batch,
+// the gradients are averaged, and rank 0 alone writes into the run folder.
 #include <cstdint>
 #include <functional>
 #include <map>
