@@ -124,7 +124,9 @@ static void in_pieces(T* data, size_t n, F&& f) {
 void allreduce_sum(const Comm& c, float* data, size_t n) {
   if (c.size == 1) return;
 #ifdef VKDBA_HAVE_MPI
-  in_pieces(data, n, [](float* p, int k) { check(MPI_Allreduce(MPI_IN_PLACE, p, k, MPI_FLOAT, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce"); });
+  in_pieces(data, n, [](float* p, int k) {
+    check(MPI_Allreduce(MPI_IN_PLACE, p, k, MPI_FLOAT, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce");
+  });
 #else
   (void)data, (void)n;
 #endif
@@ -133,7 +135,9 @@ void allreduce_sum(const Comm& c, float* data, size_t n) {
 void allreduce_sum(const Comm& c, double* data, size_t n) {
   if (c.size == 1) return;
 #ifdef VKDBA_HAVE_MPI
-  in_pieces(data, n, [](double* p, int k) { check(MPI_Allreduce(MPI_IN_PLACE, p, k, MPI_DOUBLE, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce"); });
+  in_pieces(data, n, [](double* p, int k) {
+    check(MPI_Allreduce(MPI_IN_PLACE, p, k, MPI_DOUBLE, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce");
+  });
 #else
   (void)data, (void)n;
 #endif
@@ -194,8 +198,8 @@ std::vector<Bucket> plan_buckets(const graph::Executor& ex, const graph::ParamSt
   const int64_t limit = std::max<int64_t>(64, static_cast<int64_t>(bucket_bytes / 4));
   std::vector<Bucket> out;
   for (int e : order) {
-    const int64_t off = params.entry(e).offset;
-    if (out.empty() || off - out.back().begin >= limit) out.push_back({off, off, N});
+    const int64_t off = params.entry(e).offset, n = (shape_numel(params.entry(e).shape) + 63) / 64 * 64;
+    if (out.empty() || (off > out.back().begin && off + n - out.back().begin > limit)) out.push_back({off, off, N});
     out.back().ready_step = std::max(out.back().ready_step, ready[static_cast<size_t>(e)]);
   }
   for (size_t k = 0; k < out.size(); ++k) out[k].end = k + 1 < out.size() ? out[k + 1].begin : params.trainable_elems();
@@ -253,8 +257,10 @@ void GradientReducer::run_step(Recorder& rec, const std::function<void()>& after
   rec.wait(mark_of(N - 1));
   if (after_forward) after_forward();
   wait_ms_ = 0;
+  overlapped_ = 0;
   for (const Bucket& b : buckets_) {
     rec.wait(mark_of(b.ready_step));
+    overlapped_ += !rec.finished(marks.back().second);
     wait_ms_ += reduce_bucket(comm_, params_.grads(), b);
   }
   rec.run();

@@ -94,6 +94,7 @@ bool Trainer::forward_backward() {
     return false;
   }
   allreduce_ms_ += reducer_->wait_ms();
+  overlapped_ = reducer_->overlapped();
   Recorder rec(dev_);
   ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
   rec.run();
@@ -141,8 +142,8 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
     Recorder rec(dev_);
     graph::CheckResult r = ex.run_checked(rec);
     if (reduced && comm_.size > 1 && culprit_rank(!r.ok) != comm_.rank) dist::barrier(comm_);
-    fail("step ", st_.step + 1, comm_.size > 1 ? " (on this rank's share of the batch)" : "", ": the ", std::isfinite(out["loss"]) ? "gradient" : "loss", " is not finite (loss ",
-         out["loss"], ", gradient norm ", norm[1], "); ",
+    fail("step ", st_.step + 1, comm_.size > 1 ? " (on this rank's share of the batch)" : "", ": the ",
+         std::isfinite(out["loss"]) ? "gradient" : "loss", " is not finite (loss ", out["loss"], ", gradient norm ", norm[1], "); ",
          r.ok ? "no single op produced it when re-run op by op" : r.message(), ". The parameters were not updated; ",
          last_good());
   }
@@ -302,9 +303,10 @@ io::AppendFile Trainer::start() {
   checked_write([&] { fs::create_directories(cfg_.run_dir); });
   const std::string log_path = (fs::path(cfg_.run_dir) / "log.jsonl").string();
   if (cfg_.resume) {
+    const std::string ranks = st_.world_size == comm_.size ? ""
+        : ", trained by " + std::to_string(st_.world_size) + " ranks, now " + std::to_string(comm_.size);
     std::cerr << "resuming from " << checkpoint_path() << " at step " << st_.step << " (epoch " << st_.epoch << ", lr "
-              << st_.lr << (st_.world_size != comm_.size ? ", trained by " + std::to_string(st_.world_size) + " ranks, now " + std::to_string(comm_.size) : "")
-              << ")\n";
+              << st_.lr << ranks << ")\n";
     checked_write([&] { truncate_log(log_path, st_.step); });
     log = io::AppendFile(log_path, false);
   } else {
@@ -340,6 +342,27 @@ void Trainer::write_profile() {
     io::write_file_atomic(base.string() + ".json", dev_.profiler().chrome_trace_json());
   });
   std::cerr << "\nprofile of step " << st_.step << ": " << base.string() << ".txt, " << base.string() << ".json\n";
+}
+
+// The step's log line (rank 0 writes it); returns the step's time in MPI and starts the next's.
+double Trainer::log_step(io::AppendFile& log, const std::map<std::string, double>& terms, double ms, double time_s) {
+  nlohmann::json j;
+  j["step"] = st_.step;
+  j["epoch"] = st_.epoch;
+  j["lr"] = st_.lr;
+  for (auto& [k, v] : terms) j[k] = v;
+  j["step_ms"] = ms;
+  j["time_s"] = time_s;
+  if (comm_.size > 1) {
+    j["world_size"] = comm_.size;
+    j["allreduce_ms"] = allreduce_ms_;
+    j["buckets"] = reducer_->buckets().size();
+    j["buckets_overlapped"] = overlapped_;
+  }
+  const double wait = std::exchange(allreduce_ms_, 0.0);
+  allreduce_total_ms_ += wait;
+  if (comm_.root()) checked_write([&] { log.write_line(j.dump()); });
+  return wait;
 }
 
 // Every rank starts from rank 0's weights (a resumed run's are the same file's anyway), so a
@@ -382,7 +405,7 @@ TrainSummary Trainer::run() {
   const auto t0 = Clock::now();
   const double before = st_.train_seconds;
   std::vector<double> step_ms;
-  double allreduce_total = 0;
+  allreduce_total_ms_ = 0;
   // The bar counts steps to the first limit: the epochs', --steps', or the time's (estimated
   // from the first steps).
   int64_t total = static_cast<int64_t>(cfg_.epochs) * static_cast<int64_t>(loader.batches_per_epoch());
@@ -424,20 +447,7 @@ TrainSummary Trainer::run() {
       }
       step_ms.push_back(ms);
       st_.samples_in_epoch += static_cast<int64_t>(lc.batch) * comm_.size;
-      nlohmann::json j;
-      j["step"] = st_.step;
-      j["epoch"] = st_.epoch;
-      j["lr"] = st_.lr;
-      for (auto& [k, v] : terms) j[k] = v;
-      j["step_ms"] = ms;
-      j["time_s"] = before + seconds_since(t0);
-      if (comm_.size > 1) {
-        j["world_size"] = comm_.size;
-        j["allreduce_ms"] = allreduce_ms_;
-      }
-      allreduce_total += allreduce_ms_;
-      const double wait_ms = std::exchange(allreduce_ms_, 0.0);
-      if (comm_.root()) checked_write([&] { log.write_line(j.dump()); });
+      const double wait_ms = log_step(log, terms, ms, before + seconds_since(t0));
       sum.last_loss = terms["loss"];
       if (bar && step_ms.size() == 3 && cfg_.minutes > 0) {
         // A time limit: estimate its step count from the first steps.
@@ -481,7 +491,7 @@ TrainSummary Trainer::run() {
   sum.seconds = seconds_since(t0);
   sum.checkpoint = ckpt;
   sum.world_size = comm_.size;
-  if (!step_ms.empty()) sum.mean_allreduce_ms = allreduce_total / static_cast<double>(step_ms.size());
+  if (!step_ms.empty()) sum.mean_allreduce_ms = allreduce_total_ms_ / static_cast<double>(step_ms.size());
   add_measurements(sum, step_ms);
   return sum;
 }

@@ -6,6 +6,8 @@
 // guard that stops on a non-finite loss or gradient naming the step and the first op at fault.
 // Every write is checked: a failed one (a full disk) stops the run naming the file and the
 // reason, and the last good checkpoint stays; no checkpoint holding a NaN is ever written.
+// With several ranks (host/train/distributed.h) each trains on its share of every global batch,
+// the gradients are averaged, and rank 0 alone writes into the run folder.
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -132,12 +134,15 @@ class Trainer {
   void add_measurements(TrainSummary& sum, const std::vector<double>& step_ms) const;
   bool forward_backward();
   int culprit_rank(bool found) const;
+  double log_step(io::AppendFile& log, const std::map<std::string, double>& terms, double ms, double time_s);
   void sync_start();
   Device& dev_;
   TrainConfig cfg_;
   dist::Comm comm_;
   std::unique_ptr<dist::GradientReducer> reducer_;  // with several ranks
   double allreduce_ms_ = 0;  // time in MPI since the last step's log line
+  double allreduce_total_ms_ = 0;  // in this run
+  int overlapped_ = 0;  // the last step's buckets reduced while backward still ran
   graph::ParamStore params_;
   std::unique_ptr<model::TrainModel> model_;
   TrainState st_;
