@@ -36,6 +36,15 @@ struct BALevelOp::Push {
   uint32_t flags, k, iters, B, b0;
 };
 
+// A temporary of one call: from the caller's per-step arena when given (zeroed first when it is
+// accumulated into), else a buffer of its own (created zeroed, freed with the recorder's work).
+static Tensor temp(Recorder& rec, Arena* arena, const Shape& s, const std::string& name, bool zero = false) {
+  if (!arena) return make_tensor(rec.device(), s, name);
+  Tensor t = arena->alloc(s, name);
+  if (zero) rec.fill_zero(t);
+  return t;
+}
+
 static void expect_numel(const char* what, const Tensor& t, int64_t n, const std::string& want) {
   if (!t.defined()) fail("BA layer: ", what, " is not given (expected ", want, ")");
   if (t.numel() != n) fail("BA layer: ", what, " tensor ", t.describe(), " should be ", want);
@@ -206,7 +215,8 @@ uint64_t BALevelOp::state_bytes() const {
 }
 
 void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_out, const Tensor& g_ft,
-                         const Tensor& g_fs, const Tensor& g_d_init, const Tensor& g_T_init, const Tensor& g_mlp) {
+                         const Tensor& g_fs, const Tensor& g_d_init, const Tensor& g_T_init, const Tensor& g_mlp,
+                         Arena* scratch) {
   VKDBA_CHECK(fg_.defined(), "BA level: backward before forward");
   const int64_t N = static_cast<int64_t>(H) * W;
   const std::string sz = std::to_string(H) + "x" + std::to_string(W);
@@ -220,21 +230,22 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
   const std::string lbl = shape_label(B, S, C, H, W);
   const uint32_t Bu = static_cast<uint32_t>(B), KP = 12 * S;
   const double pix = static_cast<double>(B) * N, cp = pix * S * C;
-  // Scratch for the backward (freed with the recorder).
-  Tensor gd[2] = {make_tensor(dev_, {B, N}, "ba.gd0"), make_tensor(dev_, {B, N}, "ba.gd1")};
-  Tensor gT[2] = {make_tensor(dev_, {B, S, 16}, "ba.gT0"), make_tensor(dev_, {B, S, 16}, "ba.gT1")};
-  Tensor gd0 = make_tensor(dev_, {B, N}, "ba.gdstart"), gdd = make_tensor(dev_, {B, N}, "ba.gdd");
-  Tensor gpix = make_tensor(dev_, {B, N, 2 + n_}, "ba.gpix");
-  Tensor part3 = make_tensor(dev_, {B, G_, KP}, "ba.part3");
-  Tensor y = make_tensor(dev_, {B, n_}, "ba.y"), gM = make_tensor(dev_, {B, n_, n_}, "ba.gM");
-  Tensor glamH = make_tensor(dev_, {B}, "ba.glamH"), gm = make_tensor(dev_, {B, C}, "ba.gm");
-  Tensor ghbar = make_tensor(dev_, {B}, "ba.ghbar");
-  Tensor gfg = make_tensor(dev_, {B, S, C, N, 3}, "ba.gfg");
+  // Scratch for the backward; gd0, gfg and cnt are accumulated into from zero.
+  auto tmp = [&](const Shape& s, const char* name, bool zero = false) { return temp(rec, scratch, s, name, zero); };
+  Tensor gd[2] = {tmp({B, N}, "ba.gd0"), tmp({B, N}, "ba.gd1")};
+  Tensor gT[2] = {tmp({B, S, 16}, "ba.gT0"), tmp({B, S, 16}, "ba.gT1")};
+  Tensor gd0 = tmp({B, N}, "ba.gdstart", true), gdd = tmp({B, N}, "ba.gdd");
+  Tensor gpix = tmp({B, N, 2 + n_}, "ba.gpix");
+  Tensor part3 = tmp({B, G_, KP}, "ba.part3");
+  Tensor y = tmp({B, n_}, "ba.y"), gM = tmp({B, n_, n_}, "ba.gM");
+  Tensor glamH = tmp({B}, "ba.glamH"), gm = tmp({B, C}, "ba.gm");
+  Tensor ghbar = tmp({B}, "ba.ghbar");
+  Tensor gfg = tmp({B, S, C, N, 3}, "ba.gfg", true);
   // The per-step gather of the sampled maps' gradients: per-pixel gradients, sample cells and
   // bilinear weights, cell counts (kept at 0 between steps by ba_bwd_scan), list offsets, lists.
-  Tensor gv = make_tensor(dev_, {B, S, C, N, 4}, "ba.gv"), cnt = make_tensor(dev_, {B, S, N}, "ba.cnt");
-  Tensor info = make_tensor(dev_, {B, S, N, 4}, "ba.info"), offs = make_tensor(dev_, {B, S, N + 1, 4}, "ba.offs");
-  Tensor ent = make_tensor(dev_, {B, S, N, 4}, "ba.ent");
+  Tensor gv = tmp({B, S, C, N, 4}, "ba.gv"), cnt = tmp({B, S, N}, "ba.cnt", true);
+  Tensor info = tmp({B, S, N, 4}, "ba.info"), offs = tmp({B, S, N + 1, 4}, "ba.offs");
+  Tensor ent = tmp({B, S, N, 4}, "ba.ent");
   const int64_t per = static_cast<int64_t>(S) * C * N;
   const auto chunks = batch_chunks(dev_, opts, B, per * 16);
   copy(rec, gd_out, gd[0]);
@@ -313,7 +324,7 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
 
 void BALayer::forward(Recorder& rec, const std::vector<Tensor>& ft, const std::vector<Tensor>& fs, const Tensor& D,
                       const Tensor& T0, const Tensor& K, const std::vector<Tensor>& mlp, const Tensor& D_hat,
-                      const Tensor& T_hat) {
+                      const Tensor& T_hat, Arena* scratch) {
   const int L = opts_.levels;
   VKDBA_CHECK(L >= 1, "BA layer: levels must be >= 1, got ", L);
   if (static_cast<int>(ft.size()) < L || static_cast<int>(fs.size()) < L || static_cast<int>(mlp.size()) < L)
@@ -355,7 +366,7 @@ void BALayer::forward(Recorder& rec, const std::vector<Tensor>& ft, const std::v
       copy(rec, down_[l], start_[l]);
     } else {
       // start = down_l(D) + up(delta_{l+1}), delta = d_out - down_{l+1}(D).
-      Tensor delta = make_tensor(dev_, out_[l + 1].shape, "ba.delta");
+      Tensor delta = temp(rec, scratch, out_[l + 1].shape, "ba.delta");
       axpby(rec, 1.0f, out_[l + 1], -1.0f, down_[l + 1], delta);
       resample_forward(rec, Resample::Bilinear, delta, start_[l]);
       axpby(rec, 1.0f, down_[l], 1.0f, start_[l], start_[l]);
@@ -364,7 +375,7 @@ void BALayer::forward(Recorder& rec, const std::vector<Tensor>& ft, const std::v
                mlp[l], out_[l], Tmid_[l]);
     T = Tmid_[l];
   }
-  Tensor delta = make_tensor(dev_, out_[0].shape, "ba.delta");
+  Tensor delta = temp(rec, scratch, out_[0].shape, "ba.delta");
   axpby(rec, 1.0f, out_[0], -1.0f, down_[0], delta);
   resample_forward(rec, Resample::Bilinear, delta, D_hat);
   axpby(rec, 1.0f, D, 1.0f, D_hat, D_hat);
@@ -373,7 +384,7 @@ void BALayer::forward(Recorder& rec, const std::vector<Tensor>& ft, const std::v
 
 void BALayer::backward(Recorder& rec, const Tensor& gD_hat, const Tensor& gT_hat, const std::vector<Tensor>& g_ft,
                        const std::vector<Tensor>& g_fs, const Tensor& g_D, const Tensor& g_T0,
-                       const std::vector<Tensor>& g_mlp) {
+                       const std::vector<Tensor>& g_mlp, Arena* scratch) {
   const int L = opts_.levels;
   VKDBA_CHECK(static_cast<int>(levels_.size()) == L, "BA layer: backward before forward");
   if (static_cast<int>(g_ft.size()) < L || static_cast<int>(g_fs.size()) < L || static_cast<int>(g_mlp.size()) < L)
@@ -382,24 +393,24 @@ void BALayer::backward(Recorder& rec, const Tensor& gD_hat, const Tensor& gT_hat
   expect_numel("grad_D", g_D, D_.numel(), shape_text(D_.shape));
   axpby(rec, 1.0f, gD_hat, 1.0f, g_D, g_D);
   // g_delta after the finest level = up^T(gD_hat).
-  Tensor gdelta = make_tensor(dev_, out_[0].shape, "ba.gdelta");
+  Tensor gdelta = temp(rec, scratch, out_[0].shape, "ba.gdelta", true);
   resample_backward(rec, Resample::Bilinear, gD_hat, gdelta);
-  Tensor gT = make_tensor(dev_, {B_, S_, 4, 4}, "ba.gT");
+  Tensor gT = temp(rec, scratch, {B_, S_, 4, 4}, "ba.gT");
   copy(rec, gT_hat, gT);
   for (int l = 0; l < L; ++l) {
     BALevelOp& lv = *levels_[l];
     // delta = d_out - down_l(D): D gets -down^T(g_delta).
-    Tensor neg = make_tensor(dev_, gdelta.shape, "ba.neg");
+    Tensor neg = temp(rec, scratch, gdelta.shape, "ba.neg");
     scale_shift(rec, gdelta, -1.0f, 0.0f, neg);
     resample_backward(rec, Resample::Area, neg, g_D);
-    Tensor gstart = make_tensor(dev_, gdelta.shape, "ba.gstart");
-    Tensor gTin = make_tensor(dev_, {B_, S_, 4, 4}, "ba.gTin");
-    lv.backward(rec, gdelta, gT, g_ft[l], g_fs[l], gstart, gTin, g_mlp[l]);
+    Tensor gstart = temp(rec, scratch, gdelta.shape, "ba.gstart", true);
+    Tensor gTin = temp(rec, scratch, {B_, S_, 4, 4}, "ba.gTin", true);
+    lv.backward(rec, gdelta, gT, g_ft[l], g_fs[l], gstart, gTin, g_mlp[l], scratch);
     gT = gTin;
     // start = down_l(D) + up(delta_{l+1}).
     resample_backward(rec, Resample::Area, gstart, g_D);
     if (l + 1 < L) {
-      gdelta = make_tensor(dev_, out_[l + 1].shape, "ba.gdelta");
+      gdelta = temp(rec, scratch, out_[l + 1].shape, "ba.gdelta", true);
       resample_backward(rec, Resample::Bilinear, gstart, gdelta);
     }
   }

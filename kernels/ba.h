@@ -29,9 +29,11 @@ class BALevelOp {
   // mlp [BAMlpLayout(C).total]. Outputs d_out [B,1,H,W], T_out [B,S,4,4].
   void forward(Recorder& rec, const Tensor& ft, const Tensor& fs, const Tensor& d_init, const Tensor& T_init,
                const Tensor& K, float sx, float sy, const Tensor& mlp, const Tensor& d_out, const Tensor& T_out);
-  // Accumulates (+=) the gradients of the forward's inputs given those of its outputs.
+  // Accumulates (+=) the gradients of the forward's inputs given those of its outputs. Its
+  // temporaries come from `scratch` when given (the graph executor's per-step arena), else
+  // from buffers of their own.
   void backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_out, const Tensor& g_ft, const Tensor& g_fs,
-                const Tensor& g_d_init, const Tensor& g_T_init, const Tensor& g_mlp);
+                const Tensor& g_d_init, const Tensor& g_T_init, const Tensor& g_mlp, Arena* scratch = nullptr);
 
   const Tensor& lambda() const { return lambda_; }  // [B, iterations]
   // Feature-metric cost sum |r|^2 over valid pairs and the valid-pair count at the start of
@@ -67,14 +69,15 @@ class BALayer {
  public:
   BALayer(Device& dev, const BAOptions& opts) : dev_(dev), opts_(opts) {}
   // D [B,1,H,W], T0 [B,S,4,4], K [B,3,3] at input size H x W, mlp[l] flat. Outputs D_hat
-  // [B,1,H,W] = D + up(delta after the finest level), T_hat [B,S,4,4].
+  // [B,1,H,W] = D + up(delta after the finest level), T_hat [B,S,4,4]. The per-call
+  // temporaries of both passes come from `scratch` when given (the executor's per-step arena).
   void forward(Recorder& rec, const std::vector<Tensor>& feats_t, const std::vector<Tensor>& feats_s,
                const Tensor& D, const Tensor& T0, const Tensor& K, const std::vector<Tensor>& mlp,
-               const Tensor& D_hat, const Tensor& T_hat);
+               const Tensor& D_hat, const Tensor& T_hat, Arena* scratch = nullptr);
   // Accumulates (+=) into g_ft[l], g_fs[l], g_D, g_T0 and g_mlp[l], all of them required.
   void backward(Recorder& rec, const Tensor& gD_hat, const Tensor& gT_hat, const std::vector<Tensor>& g_ft,
                 const std::vector<Tensor>& g_fs, const Tensor& g_D, const Tensor& g_T0,
-                const std::vector<Tensor>& g_mlp);
+                const std::vector<Tensor>& g_mlp, Arena* scratch = nullptr);
   BALevelOp& level(int l) { return *levels_.at(l); }
   uint64_t state_bytes() const;
 

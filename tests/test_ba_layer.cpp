@@ -179,3 +179,57 @@ TEST_F(BALayerTest, MultiLevelMatchesReference) {
     EXPECT_CLOSE(gmlp[l].download(), g.mlp[l], 2e-3) << "level " << l;
   }
 }
+
+// The layer's per-call temporaries taken from a per-step arena (the graph executor's) give the
+// same bits as buffers of their own, though the arena holds another step's leftovers: the
+// temporaries that are accumulated into start from zero.
+TEST_F(BALayerTest, ArenaTemporariesMatchOwnBuffers) {
+  auto p = make_problem(2, 2, 6, 24, 40, 3, 32);
+  BAOptions o;
+  o.iterations = 2;
+  o.levels = 3;
+  const int B = p.B, S = p.S, H = p.H, W = p.W;
+  std::vector<Tensor> ft, fs, mlp;
+  for (int l = 0; l < 3; ++l) {
+    const int C = p.C[l], h = p.Hl[l], w = p.Wl[l];
+    ft.push_back(dev_tensor(dev, {B, C, h, w}, p.ft[l], "feat_t"));
+    fs.push_back(dev_tensor(dev, {B, S, C, h, w}, p.fs[l], "feat_s"));
+    mlp.push_back(dev_tensor(dev, {BAMlpLayout(C).total}, p.mlp[l], "mlp"));
+  }
+  Tensor D = dev_tensor(dev, {B, 1, H, W}, p.D, "D"), T0 = dev_tensor(dev, {B, S, 4, 4}, p.T0, "T0");
+  Tensor K = dev_tensor(dev, {B, 3, 3}, p.K, "K");
+  Tensor gDh = dev_tensor(dev, D.shape, upstream(D.numel(), 5, false), "gD_hat");
+  Tensor gTh = dev_tensor(dev, T0.shape, upstream(T0.numel(), 6, true), "gT_hat");
+  // Every output and gradient of one forward and backward, downloaded in one list.
+  auto run = [&](ops::BALayer& layer, Arena* arena) {
+    std::vector<Tensor> gft, gfs, gmlp;
+    for (int l = 0; l < 3; ++l) {
+      gft.push_back(make_tensor(dev, ft[l].shape, "gft"));
+      gfs.push_back(make_tensor(dev, fs[l].shape, "gfs"));
+      gmlp.push_back(make_tensor(dev, mlp[l].shape, "gmlp"));
+    }
+    Tensor Dh = make_tensor(dev, D.shape, "D_hat"), Th = make_tensor(dev, T0.shape, "T_hat");
+    Tensor gD = make_tensor(dev, D.shape, "gD"), gT0 = make_tensor(dev, T0.shape, "gT0");
+    if (arena) arena->reset();
+    Recorder rec(dev);
+    layer.forward(rec, ft, fs, D, T0, K, mlp, Dh, Th, arena);
+    layer.backward(rec, gDh, gTh, gft, gfs, gD, gT0, gmlp, arena);
+    rec.run();
+    std::vector<float> all;
+    for (const Tensor& t : {Dh, Th, gD, gT0}) for (float v : t.download()) all.push_back(v);
+    for (const auto* ts : {&gft, &gfs, &gmlp}) for (const Tensor& t : *ts) for (float v : t.download()) all.push_back(v);
+    return all;
+  };
+  ops::BALayer own(dev, o), planned(dev, o);
+  const std::vector<float> want = run(own, nullptr);
+  Arena arena(dev, 1 << 20, "test.scratch");
+  // Leftovers: the arena's memory full of large values before the first step.
+  Tensor junk = arena.alloc({4 << 20}, "junk");
+  junk.upload(std::vector<float>(junk.numel(), 1e30f));
+  for (int step = 0; step < 2; ++step) {
+    const std::vector<float> got = run(planned, &arena);
+    ASSERT_EQ(got.size(), want.size());
+    for (size_t i = 0; i < got.size(); ++i) ASSERT_EQ(got[i], want[i]) << "step " << step << ", value " << i;
+  }
+  EXPECT_GT(arena.peak(), 0u);
+}

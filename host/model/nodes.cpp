@@ -210,11 +210,11 @@ BAOut ba_layer(Graph& g, Layers& L, const std::string& name, const std::vector<V
              [=](const Ctx& c) {
                if (!h->layer) h->layer = std::make_unique<ops::BALayer>(c.rec.device(), opts);
                h->layer->forward(c.rec, tensors(c, ft, false), tensors(c, fs, false, true), c.t(D0), c.t(T0), c.t(K),
-                                 tensors(c, mlp, false), c.t(D), c.t(T));
+                                 tensors(c, mlp, false), c.t(D), c.t(T), &c.scratch);
              },
              [=](const Ctx& c) {
                h->layer->backward(c.rec, c.g(D), c.g(T), tensors(c, ft, true), tensors(c, fs, true, true), c.g(D0), c.g(T0),
-                                  tensors(c, mlp, true));
+                                  tensors(c, mlp, true), &c.scratch);
              },
              ins};
   g.add(std::move(n));
