@@ -5,6 +5,8 @@
 #include <cmath>
 
 #include "host/common/error.h"
+#include "kernels/avgpool_ref.h"
+#include "kernels/resample_ref.h"
 #include "kernels/se3_ref.h"
 
 namespace vkdba::ref {
@@ -446,82 +448,10 @@ void ba_level_intrinsics(const double* K, int W, int H, int Wl, int Hl, double* 
   Kl[8] = 1;
 }
 
-// Adaptive average pooling bins: [floor(o n / m), ceil((o + 1) n / m)).
-static void bin(int o, int n, int m, int& lo, int& hi) {
-  lo = static_cast<int>((static_cast<int64_t>(o) * n) / m);
-  hi = static_cast<int>((static_cast<int64_t>(o + 1) * n + m - 1) / m);
-}
-
-Vec ba_area_down(const Vec& x, int B, int H, int W, int Hl, int Wl) {
-  Vec y(static_cast<size_t>(B) * Hl * Wl);
-  for (int b = 0; b < B; ++b)
-    for (int i = 0; i < Hl; ++i)
-      for (int j = 0; j < Wl; ++j) {
-        int i0, i1, j0, j1;
-        bin(i, H, Hl, i0, i1);
-        bin(j, W, Wl, j0, j1);
-        double s = 0;
-        for (int a = i0; a < i1; ++a)
-          for (int c = j0; c < j1; ++c) s += x[(static_cast<size_t>(b) * H + a) * W + c];
-        y[(static_cast<size_t>(b) * Hl + i) * Wl + j] = s / ((i1 - i0) * (j1 - j0));
-      }
-  return y;
-}
-
-void ba_area_down_adjoint(const Vec& gy, int B, int H, int W, int Hl, int Wl, Vec& gx) {
-  gx.resize(static_cast<size_t>(B) * H * W, 0.0);
-  for (int b = 0; b < B; ++b)
-    for (int i = 0; i < Hl; ++i)
-      for (int j = 0; j < Wl; ++j) {
-        int i0, i1, j0, j1;
-        bin(i, H, Hl, i0, i1);
-        bin(j, W, Wl, j0, j1);
-        const double g = gy[(static_cast<size_t>(b) * Hl + i) * Wl + j] / ((i1 - i0) * (j1 - j0));
-        for (int a = i0; a < i1; ++a)
-          for (int c = j0; c < j1; ++c) gx[(static_cast<size_t>(b) * H + a) * W + c] += g;
-      }
-}
-
-// align_corners=False source coordinate, clamped at 0 like PyTorch.
-static void lin(int o, int in, int out, int& i0, int& i1, double& a) {
-  double src = std::max((o + 0.5) * in / out - 0.5, 0.0);
-  i0 = std::min(static_cast<int>(src), in - 1);
-  i1 = std::min(i0 + 1, in - 1);
-  a = src - i0;
-}
-
-Vec ba_bilinear_up(const Vec& x, int B, int h, int w, int H, int W) {
-  Vec y(static_cast<size_t>(B) * H * W);
-  for (int b = 0; b < B; ++b)
-    for (int i = 0; i < H; ++i)
-      for (int j = 0; j < W; ++j) {
-        int i0, i1, j0, j1;
-        double ay, ax;
-        lin(i, h, H, i0, i1, ay);
-        lin(j, w, W, j0, j1, ax);
-        const double* xb = &x[static_cast<size_t>(b) * h * w];
-        y[(static_cast<size_t>(b) * H + i) * W + j] = (1 - ay) * ((1 - ax) * xb[i0 * w + j0] + ax * xb[i0 * w + j1]) +
-                                                       ay * ((1 - ax) * xb[i1 * w + j0] + ax * xb[i1 * w + j1]);
-      }
-  return y;
-}
-
-void ba_bilinear_up_adjoint(const Vec& gy, int B, int h, int w, int H, int W, Vec& gx) {
-  gx.resize(static_cast<size_t>(B) * h * w, 0.0);
-  for (int b = 0; b < B; ++b)
-    for (int i = 0; i < H; ++i)
-      for (int j = 0; j < W; ++j) {
-        int i0, i1, j0, j1;
-        double ay, ax;
-        lin(i, h, H, i0, i1, ay);
-        lin(j, w, W, j0, j1, ax);
-        double g = gy[(static_cast<size_t>(b) * H + i) * W + j];
-        double* xb = &gx[static_cast<size_t>(b) * h * w];
-        xb[i0 * w + j0] += g * (1 - ay) * (1 - ax);
-        xb[i0 * w + j1] += g * (1 - ay) * ax;
-        xb[i1 * w + j0] += g * ay * (1 - ax);
-        xb[i1 * w + j1] += g * ay * ax;
-      }
+// gx += v (gx sized to v when empty): the resizes' adjoints accumulate.
+static void add_into(Vec& gx, const Vec& v) {
+  gx.resize(v.size(), 0.0);
+  for (size_t i = 0; i < v.size(); ++i) gx[i] += v[i];
 }
 
 // The MLP's hidden activations and its pre-ReLU output z; forward and backward share it.
@@ -699,10 +629,10 @@ void ba_forward(const BAProblem& p, const BAOptions& o, Vec& D_hat, Vec& T_hat, 
     lv.fs = p.fs[l];
     lv.K.resize(9 * p.B);
     for (int b = 0; b < p.B; ++b) ba_level_intrinsics(&p.K[9 * b], p.W, p.H, lv.W, lv.H, &lv.K[9 * b]);
-    t.down[l] = ba_area_down(p.D, p.B, p.H, p.W, lv.H, lv.W);
+    t.down[l] = avgpool_forward(p.B, p.H, p.W, lv.H, lv.W, p.D);
     Vec d = t.down[l];
     if (l != L - 1) {
-      Vec up = ba_bilinear_up(delta, p.B, ph, pw, lv.H, lv.W);
+      Vec up = resample_forward(true, p.B, ph, pw, lv.H, lv.W, delta);
       for (size_t i = 0; i < d.size(); ++i) d[i] += up[i];
     }
     Vec d_out, T_out;
@@ -713,7 +643,7 @@ void ba_forward(const BAProblem& p, const BAOptions& o, Vec& D_hat, Vec& T_hat, 
     ph = lv.H;
     pw = lv.W;
   }
-  Vec up = ba_bilinear_up(delta, p.B, ph, pw, p.H, p.W);
+  Vec up = resample_forward(true, p.B, ph, pw, p.H, p.W, delta);
   D_hat = p.D;
   for (size_t i = 0; i < D_hat.size(); ++i) D_hat[i] += up[i];
   T_hat = T;
@@ -729,15 +659,14 @@ void ba_backward(const BAProblem& p, const BATrace& t, const BAOptions& o, const
   for (size_t i = 0; i < gD_hat.size(); ++i) g.D[i] += gD_hat[i];
   g.T0.resize(gT_hat.size(), 0.0);
   // g_delta after level 1 (finest) = up^T(gD_hat).
-  Vec gdelta;
-  ba_bilinear_up_adjoint(gD_hat, p.B, t.lv[0].H, t.lv[0].W, p.H, p.W, gdelta);
+  Vec gdelta = resample_backward(true, p.B, t.lv[0].H, t.lv[0].W, p.H, p.W, gD_hat);
   Vec gT = gT_hat;
   for (int l = 0; l < L; ++l) {
     const BALevel& lv = t.lv[l];
     // delta = d_out - down_l(D): D gets -down^T(g_delta).
     Vec neg(gdelta.size());
     for (size_t i = 0; i < gdelta.size(); ++i) neg[i] = -gdelta[i];
-    ba_area_down_adjoint(neg, p.B, p.H, p.W, lv.H, lv.W, g.D);
+    add_into(g.D, avgpool_backward(p.B, p.H, p.W, lv.H, lv.W, neg));
     BALevelGrads lg;
     ba_level_backward(lv, p.mlp[l], t.tr[l], o, gdelta, gT, lg);
     g.ft[l] = lg.ft;
@@ -745,10 +674,9 @@ void ba_backward(const BAProblem& p, const BATrace& t, const BAOptions& o, const
     g.mlp[l] = lg.mlp;
     gT = lg.T;
     // d_start = down_l(D) + up(delta_{l+1}).
-    ba_area_down_adjoint(lg.d, p.B, p.H, p.W, lv.H, lv.W, g.D);
+    add_into(g.D, avgpool_backward(p.B, p.H, p.W, lv.H, lv.W, lg.d));
     if (l + 1 < L) {
-      gdelta.clear();
-      ba_bilinear_up_adjoint(lg.d, p.B, t.lv[l + 1].H, t.lv[l + 1].W, lv.H, lv.W, gdelta);
+      gdelta = resample_backward(true, p.B, t.lv[l + 1].H, t.lv[l + 1].W, lv.H, lv.W, lg.d);
     }
   }
   for (size_t i = 0; i < gT.size(); ++i) g.T0[i] += gT[i];

@@ -16,13 +16,6 @@ using Vec = std::vector<double>;
 // K [9] at input size W x H -> K at level size Wl x Hl (pixel-centre convention).
 void ba_level_intrinsics(const double* K, int W, int H, int Wl, int Hl, double* Kl);
 
-// Adaptive average pooling [B, H, W] -> [B, Hl, Wl] and its adjoint (accumulates into gx).
-Vec ba_area_down(const Vec& x, int B, int H, int W, int Hl, int Wl);
-void ba_area_down_adjoint(const Vec& gy, int B, int H, int W, int Hl, int Wl, Vec& gx);
-// Bilinear resize, align_corners=False, [B, h, w] -> [B, H, W] and its adjoint.
-Vec ba_bilinear_up(const Vec& x, int B, int h, int w, int H, int W);
-void ba_bilinear_up_adjoint(const Vec& gy, int B, int h, int w, int H, int W, Vec& gx);
-
 // Damping MLP on one C-vector m: lambda = relu(FC3(relu(FC2(relu(FC1 m))))) + lambda_min.
 double ba_mlp_forward(const Vec& params, int C, const double* m, double lambda_min);
 // Accumulates dL/dparams and writes dL/dm (C) given dL/dlambda.

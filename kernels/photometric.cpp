@@ -162,7 +162,7 @@ void photometric_loss_from_maps(Recorder& rec, const Tensor& target, int64_t S_,
                 opts.weight};
   const Tensor& id = opts.automask ? st.identity : st.reproj;
   const Tensor& mk = opts.use_valid_mask ? st.masks : st.reproj;
-  rec.dispatch("loss_combine", {texel(st.reproj), texel(id), texel(mk), vkdba::out(st.partials)}, p, {groups, 1, 1},
+  rec.dispatch("photometric_combine", {texel(st.reproj), texel(id), texel(mk), vkdba::out(st.partials)}, p, {groups, 1, 1},
                {uint32_t(S), opts.reduce == SourceReduce::Sum ? 0u : 1u, opts.automask ? 1u : 0u,
                 opts.use_valid_mask ? 1u : 0u},
                {double(n) * S * 4, double(n) * S * 12, shape_text(st.reproj.shape)});
@@ -197,7 +197,7 @@ void photometric_loss_map_gradients(Recorder& rec, const Tensor& target, int64_t
                 opts.weight};
   const Tensor& id = opts.automask ? st.identity : st.reproj;
   const Tensor& mk = opts.use_valid_mask ? st.masks : st.reproj;
-  rec.dispatch("loss_combine_bwd", {texel(st.reproj), texel(id), texel(mk), in(st.sums), out(gmap)}, p,
+  rec.dispatch("photometric_combine_bwd", {texel(st.reproj), texel(id), texel(mk), in(st.sums), out(gmap)}, p,
                {ceil_div(n, 256), 1, 1},
                {uint32_t(S), opts.reduce == SourceReduce::Sum ? 0u : 1u, opts.automask ? 1u : 0u,
                 opts.use_valid_mask ? 1u : 0u},

@@ -41,9 +41,9 @@ void smoothness_forward(Recorder& rec, const Tensor& disp, const Tensor& img, fl
   ensure(rec, st.sums, {4}, "smoothness.sums");
   const double n = double(p.B) * p.h * p.w;
   const std::string label = shape_text(img.shape);
-  rec.dispatch("smooth_stats", {texel(disp), texel(img), vkdba::out(st.msum)}, p, {p.G1, p.B, 1}, {},
+  rec.dispatch("smoothness_stats", {texel(disp), texel(img), vkdba::out(st.msum)}, p, {p.G1, p.B, 1}, {},
                {n, 4 * n, label});
-  rec.dispatch("smooth", {texel(disp), texel(img), in(st.msum), vkdba::out(st.partials)}, p, {p.G2, p.B, 1},
+  rec.dispatch("smoothness", {texel(disp), texel(img), in(st.msum), vkdba::out(st.partials)}, p, {p.G2, p.B, 1},
                {uint32_t(order)},
                {n * (12.0 + 8 * p.C), n * (8.0 + 8 * p.C), label});
   const float dx = float(p.B) * p.h * (p.w - order), dy = float(p.B) * (p.h - order) * p.w;
@@ -60,10 +60,10 @@ void smoothness_backward(Recorder& rec, const Tensor& disp, const Tensor& img, f
                       : make_tensor(rec.device(), {p.B, p.G1}, "smoothness.bwd_partials");
   const double n = double(p.B) * p.h * p.w;
   const std::string label = shape_text(img.shape);
-  rec.dispatch("smooth_bwd1", {texel(disp), texel(img), in(st.msum), vkdba::out(part)}, p, {p.G1, p.B, 1},
+  rec.dispatch("smoothness_bwd1", {texel(disp), texel(img), in(st.msum), vkdba::out(part)}, p, {p.G1, p.B, 1},
                {uint32_t(order)},
                {n * (30.0 + 16 * p.C), n * (20.0 + 16 * p.C), label});
-  rec.dispatch("smooth_bwd2", {texel(disp), texel(img), in(st.msum), in(part), inout(gdisp)}, p, {p.G2, p.B, 1},
+  rec.dispatch("smoothness_bwd2", {texel(disp), texel(img), in(st.msum), in(part), inout(gdisp)}, p, {p.G2, p.B, 1},
                {uint32_t(order)},
                {n * (30.0 + 16 * p.C), n * (28.0 + 16 * p.C), label});
 }

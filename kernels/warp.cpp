@@ -81,30 +81,4 @@ void warp_backward(Recorder& rec, const Tensor& src, const Tensor& depth, const 
   }
 }
 
-namespace {
-struct ResizePush {
-  uint32_t N, h, w, H, W;
-};
-ResizePush resize_check(const char* op, const Tensor& small, const Tensor& big) {
-  if (small.rank() != 4 || big.rank() != 4 || small.dim(0) != big.dim(0) || small.dim(1) != big.dim(1))
-    fail(op, ": tensors ", small.describe(), " and ", big.describe(), " must be [N,C,h,w] and [N,C,H,W]");
-  return {uint32_t(small.dim(0) * small.dim(1)), uint32_t(small.dim(2)), uint32_t(small.dim(3)), uint32_t(big.dim(2)),
-          uint32_t(big.dim(3))};
-}
-}  // namespace
-
-void upsample_bilinear_forward(Recorder& rec, const Tensor& x, const Tensor& y) {
-  ResizePush p = resize_check("upsample_bilinear_forward", x, y);
-  const uint64_t n = uint64_t(p.N) * p.H * p.W;
-  rec.dispatch("warp_upsample", {texel(x), out(y)}, p, groups_1d(rec.device(), n, 256), {},
-               {7.0 * n, 20.0 * n, shape_text(x.shape) + "->" + shape_text(y.shape)});
-}
-
-void upsample_bilinear_backward(Recorder& rec, const Tensor& gy, const Tensor& gx) {
-  ResizePush p = resize_check("upsample_bilinear_backward", gx, gy);
-  const uint64_t n = uint64_t(p.N) * p.h * p.w, fine = uint64_t(p.N) * p.H * p.W;
-  rec.dispatch("warp_upsample_bwd", {texel(gy), inout(gx)}, p, groups_1d(rec.device(), n, 256), {},
-               {8.0 * fine, 4.0 * fine + 8.0 * n, shape_text(gy.shape) + "->" + shape_text(gx.shape)});
-}
-
 }  // namespace vkdba::ops

@@ -38,9 +38,4 @@ struct WarpGeometry {
 WarpGeometry warp_geometry(const char* op, const Tensor& src, const Tensor& depth, const Tensor& pose, int s,
                            const Tensor& K);
 
-// Bilinear resize x [N,C,h,w] -> y [N,C,H,W], align_corners=False (torch's F.interpolate rule).
-void upsample_bilinear_forward(Recorder& rec, const Tensor& x, const Tensor& y);
-// gx [N,C,h,w] += the adjoint applied to gy [N,C,H,W].
-void upsample_bilinear_backward(Recorder& rec, const Tensor& gy, const Tensor& gx);
-
 }  // namespace vkdba::ops

@@ -129,47 +129,4 @@ void warp_backward(const WarpDims& d, const std::vector<double>& src, const std:
       }
 }
 
-namespace {
-void taps(int dst, int n_in, int n_out, int& i0, int& i1, double& f) {
-  double s = std::max((dst + 0.5) * n_in / n_out - 0.5, 0.0);
-  i0 = std::min(int(std::floor(s)), n_in - 1);
-  i1 = std::min(i0 + 1, n_in - 1);
-  f = s - i0;
-}
-}  // namespace
-
-std::vector<double> upsample_bilinear(const std::vector<double>& x, int N, int h, int w, int H, int W) {
-  std::vector<double> y(size_t(N) * H * W);
-  for (int n = 0; n < N; ++n)
-    for (int Y = 0; Y < H; ++Y)
-      for (int X = 0; X < W; ++X) {
-        int y0, y1, x0, x1;
-        double fy, fx;
-        taps(Y, h, H, y0, y1, fy);
-        taps(X, w, W, x0, x1, fx);
-        const double* p = &x[size_t(n) * h * w];
-        y[(size_t(n) * H + Y) * W + X] = (1 - fy) * ((1 - fx) * p[y0 * w + x0] + fx * p[y0 * w + x1]) +
-                                         fy * ((1 - fx) * p[y1 * w + x0] + fx * p[y1 * w + x1]);
-      }
-  return y;
-}
-
-void upsample_bilinear_backward(const std::vector<double>& gy, int N, int h, int w, int H, int W,
-                                std::vector<double>& gx) {
-  for (int n = 0; n < N; ++n)
-    for (int Y = 0; Y < H; ++Y)
-      for (int X = 0; X < W; ++X) {
-        int y0, y1, x0, x1;
-        double fy, fx;
-        taps(Y, h, H, y0, y1, fy);
-        taps(X, w, W, x0, x1, fx);
-        double g = gy[(size_t(n) * H + Y) * W + X];
-        double* p = &gx[size_t(n) * h * w];
-        p[y0 * w + x0] += g * (1 - fy) * (1 - fx);
-        p[y0 * w + x1] += g * (1 - fy) * fx;
-        p[y1 * w + x0] += g * fy * (1 - fx);
-        p[y1 * w + x1] += g * fy * fx;
-      }
-}
-
 }  // namespace vkdba::ref

@@ -19,9 +19,4 @@ void warp_backward(const WarpDims& d, const std::vector<double>& src, const std:
                    const std::vector<double>& pose, const std::vector<double>& K, const std::vector<double>& gwarped,
                    std::vector<double>& gsrc, std::vector<double>& gdepth, std::vector<double>& gpose);
 
-// x [N,h,w] -> [N,H,W], align_corners=False.
-std::vector<double> upsample_bilinear(const std::vector<double>& x, int N, int h, int w, int H, int W);
-void upsample_bilinear_backward(const std::vector<double>& gy, int N, int h, int w, int H, int W,
-                                std::vector<double>& gx);
-
 }  // namespace vkdba::ref

@@ -6,7 +6,9 @@
 
 #include <cmath>
 
+#include "kernels/avgpool_ref.h"
 #include "kernels/ba_ref.h"
+#include "kernels/resample_ref.h"
 #include "tests/support/testing.h"
 #include "tests/test_ba_problem.h"
 
@@ -88,21 +90,19 @@ TEST(BARef, ResamplingAdjoints) {
   Vec x(B * H * W), y(B * h * w);
   for (double& v : x) v = r.sym(1);
   for (double& v : y) v = r.sym(1);
-  Vec Ax = ref::ba_area_down(x, B, H, W, h, w), Aty;
-  ref::ba_area_down_adjoint(y, B, H, W, h, w, Aty);
+  Vec Ax = ref::avgpool_forward(B, H, W, h, w, x), Aty = ref::avgpool_backward(B, H, W, h, w, y);
   double l = 0, rr = 0;
   for (size_t i = 0; i < y.size(); ++i) l += Ax[i] * y[i];
   for (size_t i = 0; i < x.size(); ++i) rr += x[i] * Aty[i];
   EXPECT_NEAR(l, rr, 1e-12);
-  Vec Uy = ref::ba_bilinear_up(y, B, h, w, H, W), Utx;
-  ref::ba_bilinear_up_adjoint(x, B, h, w, H, W, Utx);
+  Vec Uy = ref::resample_forward(true, B, h, w, H, W, y), Utx = ref::resample_backward(true, B, h, w, H, W, x);
   l = rr = 0;
   for (size_t i = 0; i < x.size(); ++i) l += Uy[i] * x[i];
   for (size_t i = 0; i < y.size(); ++i) rr += y[i] * Utx[i];
   EXPECT_NEAR(l, rr, 1e-12);
   // Integer factor: the area average of a 2x2 block.
   Vec z = {1, 2, 3, 4, 5, 6, 7, 8};  // 2 x 4
-  Vec a = ref::ba_area_down(z, 1, 2, 4, 1, 2);
+  Vec a = ref::avgpool_forward(1, 2, 4, 1, 2, z);
   EXPECT_DOUBLE_EQ(a[0], (1 + 2 + 5 + 6) / 4.0);
   EXPECT_DOUBLE_EQ(a[1], (3 + 4 + 7 + 8) / 4.0);
 }

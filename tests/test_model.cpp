@@ -14,6 +14,7 @@
 #include "host/model/nodes.h"
 #include "kernels/ba_ref.h"
 #include "kernels/basic.h"
+#include "kernels/avgpool_ref.h"
 #include "kernels/photometric_ref.h"
 #include "kernels/resample_ref.h"
 #include "kernels/se3_ops_ref.h"
@@ -397,7 +398,7 @@ static ChainRef chain_ref(const ChainProblem& q, const std::vector<double>& x, c
   r.gp.assign(pv.size(), 0);
   std::vector<double> u = x;
   if (q.chain == Chain::DispNormUp)
-    u = ref::resample_forward(true, B, H / 2, W / 2, H, W, ref::ba_area_down(x, B, H, W, H / 2, W / 2));
+    u = ref::resample_forward(true, B, H / 2, W / 2, H, W, ref::avgpool_forward(B, H, W, H / 2, W / 2, x));
   std::vector<double> d = u;
   if (q.disparity())
     for (auto& v : d) v = 1 / (a + b * v);
@@ -446,7 +447,7 @@ static ChainRef chain_ref(const ChainProblem& q, const std::vector<double>& x, c
     std::vector<double> gu = gd;
     if (q.disparity())
       for (size_t k = 0; k < n; ++k) gu[k] = -b * d[k] * d[k] * gd[k];
-    if (q.chain == Chain::DispNormUp) ref::ba_area_down_adjoint(ref::resample_backward(true, B, H / 2, W / 2, H, W, gu), B, H, W, H / 2, W / 2, r.gx);
+    if (q.chain == Chain::DispNormUp) { const auto a = ref::avgpool_backward(B, H, W, H / 2, W / 2, ref::resample_backward(true, B, H / 2, W / 2, H, W, gu)); r.gx.resize(a.size(), 0.0); for (size_t i = 0; i < a.size(); ++i) r.gx[i] += a[i]; }
     else
       for (size_t k = 0; k < n; ++k) r.gx[k] += gu[k];
   }

@@ -3,6 +3,7 @@
 // reprojection loss and smoothness, and F.interpolate upsampling.
 #include "host/common/safetensors.h"
 #include "kernels/photometric.h"
+#include "kernels/resample.h"
 #include "kernels/smoothness.h"
 #include "kernels/warp.h"
 #include "tests/support/testing.h"
@@ -70,8 +71,8 @@ TEST_F(VsGolden, UpsampleMatchesInterpolate) {
   Tensor coarse = load(f, "coarse"), gf = load(f, "grad_fine");
   Tensor fine = make_tensor(dev, gf.shape, "fine"), gc = make_tensor(dev, coarse.shape, "gcoarse");
   Recorder rec(dev);
-  ops::upsample_bilinear_forward(rec, coarse, fine);
-  ops::upsample_bilinear_backward(rec, gf, gc);
+  ops::resample_forward(rec, ops::Resample::Bilinear, coarse, fine);
+  ops::resample_backward(rec, ops::Resample::Bilinear, gf, gc);
   rec.run();
   EXPECT_CLOSE(fine.download(), want(f, "fine"), 1e-6);
   EXPECT_CLOSE(gc.download(), want(f, "grad_coarse"), 1e-5);

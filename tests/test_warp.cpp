@@ -174,29 +174,6 @@ TEST_F(Warp, PoseGradientChainsToTheSixVector) {
   EXPECT_CLOSE(gx.download(), gxi_ref, 1e-4);
 }
 
-TEST_F(Warp, Upsample) {
-  const int N = 3, h = 4, w = 5;
-  for (auto [Ho, Wo] : {std::pair{13, 17}, std::pair{8, 10}, std::pair{4, 5}}) {
-    auto xv = random_floats(N * h * w, 400), gv = random_floats(N * Ho * Wo, 401);
-    auto y = ref::upsample_bilinear(to_double(xv), N, h, w, Ho, Wo);
-    std::vector<double> gx(N * h * w, 0.5);
-    ref::upsample_bilinear_backward(to_double(gv), N, h, w, Ho, Wo, gx);
-    // The backward is the adjoint: <up(x), g> = <x, up^T g>.
-    EXPECT_NEAR(dot(y, to_double(gv)) + 0.5 * [&] { double s = 0; for (float v : xv) s += v; return s; }(),
-                dot(to_double(xv), gx), 1e-9);
-    Tensor xt = make_tensor(dev, {N, 1, h, w}, "x", xv), yt = make_tensor(dev, {N, 1, Ho, Wo}, "y");
-    Tensor gt = make_tensor(dev, {N, 1, Ho, Wo}, "gy", gv);
-    std::vector<float> half(N * h * w, 0.5f);
-    Tensor gxt = make_tensor(dev, {N, 1, h, w}, "gx", half);
-    Recorder rec(dev);
-    ops::upsample_bilinear_forward(rec, xt, yt);
-    ops::upsample_bilinear_backward(rec, gt, gxt);
-    rec.run();
-    EXPECT_CLOSE(yt.download(), y, 1e-6);
-    EXPECT_CLOSE(gxt.download(), gx, 1e-5);
-  }
-}
-
 TEST_F(Warp, RejectsWrongShapes) {
   Tensor st = make_tensor(dev, {B, C, H, W}, "src"), dt = make_tensor(dev, {B, 1, H, W - 1}, "depth");
   Tensor pt = make_tensor(dev, {B, S, 4, 4}, "pose"), Kt = make_tensor(dev, {B, 3, 3}, "K");

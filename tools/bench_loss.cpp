@@ -21,6 +21,7 @@
 #include <vector>
 
 #include "kernels/photometric.h"
+#include "kernels/resample.h"
 #include "kernels/se3.h"
 #include "kernels/smoothness.h"
 #include "kernels/warp.h"
@@ -119,7 +120,7 @@ void record_step(Recorder& rec, Setup& s, Arena& arena, bool fused, int run) {
     Tensor d = s.depth[i];
     if (i > 0) {
       d = arena.alloc({s.B, 1, s.H, s.W}, "depth_up");
-      ops::upsample_bilinear_forward(rec, s.depth[i], d);
+      ops::resample_forward(rec, ops::Resample::Bilinear, s.depth[i], d);
     }
     depth_at[i] = d;
     po.accumulate = i > 0;
@@ -161,7 +162,7 @@ void record_step(Recorder& rec, Setup& s, Arena& arena, bool fused, int run) {
         ops::warp_backward(rec, s.sources[j], depth_at[i], s.pose, j, s.K, s.gwarped[i][j], {}, gd, s.gpose, {},
                            &arena);
     }
-    if (i > 0) ops::upsample_bilinear_backward(rec, gd, s.gdepth[i]);
+    if (i > 0) ops::resample_backward(rec, ops::Resample::Bilinear, gd, s.gdepth[i]);
     ops::smoothness_backward(rec, s.disp[i], s.image[i], ops::smoothness_weight(i, 1e-3f) / kScales, s.sstate[i],
                              s.gdisp[i], &arena);
   }

@@ -1,5 +1,6 @@
 #pragma once
-// The model-level graph nodes (model.cpp builds the step from them; tests use them alone).
+// The model-level graph nodes (builder.cpp and model.cpp build the step from them; tests use
+// them alone).
 #include <string>
 #include <vector>
 
