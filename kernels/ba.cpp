@@ -30,10 +30,12 @@ std::vector<double> ba_mlp_init(int C, uint64_t seed) {
   return P;
 }
 
+// The shaders' push-constant block (shaders/include/ba_push.glsl), from the same field list.
 struct BALevelOp::Push {
-  uint32_t H, W, C, G;
-  float sx, sy, z_min, eps, tau, lambda_min, mu;
-  uint32_t flags, k, iters, B, b0;
+  using uint = uint32_t;
+#define BA_PUSH_FIELD(type, name) type name;
+#include "shaders/include/ba_push_fields.h"
+#undef BA_PUSH_FIELD
 };
 
 // A temporary of one call: from the caller's per-step arena when given (zeroed first when it is
@@ -90,6 +92,7 @@ BALevelOp::BALevelOp(Device& dev, int b, int s, int c, int h, int w, const BAOpt
 }
 
 BALevelOp::Push BALevelOp::push(int k) const {
+  static_assert(sizeof(Push) == 16 * 4, "the BA push constants are 16 packed 4-byte fields");
   Push p{};
   p.H = H, p.W = W, p.C = C, p.G = G_;
   p.sx = sx_, p.sy = sy_;

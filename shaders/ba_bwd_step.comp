@@ -9,11 +9,7 @@
 layout(local_size_x = 64) in;
 layout(constant_id = 0) const uint S = 2;
 #include "ba_push.glsl"
-layout(std430, binding = 0) readonly buffer PX { float pix[]; };
-layout(std430, binding = 1) readonly buffer DB { float dep[]; };
-layout(std430, binding = 2) readonly buffer D0 { float dep0[]; };
-layout(std430, binding = 3) readonly buffer TT { float tot[]; };
-layout(std430, binding = 4) readonly buffer LA { float lam[]; };
+#include "ba_damped.glsl"
 layout(std430, binding = 5) readonly buffer XI { float xi[]; };
 layout(std430, binding = 6) readonly buffer GN { float gdn[]; };
 layout(std430, binding = 7) writeonly buffer GD { float gd[]; };
@@ -27,11 +23,9 @@ void main() {
   const uint N = p.H * p.W, pxl = g * 64u + lid;
   const bool live = pxl < N;
   const uint pp = live ? pxl : 0u, o = (b * N + pp) * BA_NP, q = b * N + pp;
-  const float hbar = tot[b * BA_K1 + BA_SUMH] / float(N), l = lam[b * p.iters + p.k];
-  const float d = dep[q];
-  const float hp = pix[o] + p.mu * hbar, ep = pix[o + 1] + p.mu * hbar * (d - dep0[q]);
-  const float ht = (1.0 + l) * hp + p.eps;
-  float v = ep;
+  const BADamped t = ba_damped(b, N, q);
+  const float d = t.d, ht = t.ht;
+  float v = t.ep;
   for (uint k = 0; k < n; ++k) v += pix[o + 2 + k] * xi[b * n + k];
   const float dd = -v / ht;
   const float gn = live ? gdn[q] : 0.0;

@@ -9,11 +9,7 @@
 layout(local_size_x = 64) in;
 layout(constant_id = 0) const uint S = 2;
 #include "ba_push.glsl"
-layout(std430, binding = 0) readonly buffer PX { float pix[]; };
-layout(std430, binding = 1) readonly buffer DB { float dep[]; };
-layout(std430, binding = 2) readonly buffer D0 { float dep0[]; };
-layout(std430, binding = 3) readonly buffer TT { float tot[]; };
-layout(std430, binding = 4) readonly buffer LA { float lam[]; };
+#include "ba_damped.glsl"
 layout(std430, binding = 5) writeonly buffer PT { float part[]; };
 const uint n = 6 * S, K2 = n * (n + 1) / 2 + n;
 shared float sh[16 * K2];
@@ -23,10 +19,9 @@ void main() {
   const uint N = p.H * p.W, pxl = g * 64u + lid;
   const bool live = pxl < N;
   const uint pp = live ? pxl : 0u, o = (b * N + pp) * BA_NP;
-  const float hbar = tot[b * BA_K1 + BA_SUMH] / float(N), l = lam[b * p.iters + p.k];
-  const float hp = pix[o] + p.mu * hbar;
-  const float ep = pix[o + 1] + p.mu * hbar * (dep[b * N + pp] - dep0[b * N + pp]);
-  const float inv = live ? 1.0 / ((1.0 + l) * hp + p.eps) : 0.0;
+  const BADamped t = ba_damped(b, N, b * N + pp);
+  const float ep = t.ep;
+  const float inv = live ? 1.0 / t.ht : 0.0;
   float w[n];
   for (uint k = 0; k < n; ++k) w[k] = pix[o + 2 + k];
   const uint row = gl_SubgroupID * K2;

@@ -1,14 +1,11 @@
-// The push-constant block shared by the BA layer's per-pixel kernels (kernels/ba.cpp: BAPush).
+// The push-constant block shared by the BA layer's per-pixel kernels, from the one field list
+// that kernels/ba.cpp's BALevelOp::Push expands too (ba_push_fields.h).
 #ifndef VKDBA_BA_PUSH_GLSL
 #define VKDBA_BA_PUSH_GLSL
 layout(push_constant) uniform BAP {
-  uint H, W, C, G;         // level size, channels, workgroups per batch element
-  float sx, sy;            // level size / input size (intrinsics scale)
-  float z_min, eps, tau, lambda_min, mu;
-  uint flags;              // 1: bounded step, 2: stop-gradient through J
-  uint k, iters;           // this step, steps per level (lambda is [B, iters])
-  uint B;
-  uint b0;                 // first batch element of this dispatch (fg / gfg views start there)
+#define BA_PUSH_FIELD(type, name) type name;
+#include "ba_push_fields.h"
+#undef BA_PUSH_FIELD
 } p;
 // Offsets into the per-batch totals of the accumulation pass: for each source 21 entries of the
 // upper triangle of H_ss then 6 of g_s; then C sums of |r|; then count, sum of h_p, cost.
