@@ -256,14 +256,10 @@ void pose_update(const double* xi, const double* T, double* Tn) {
   Tn[15] = 1;
 }
 
-// Backward of one step for one batch element. gdn, gTn: gradients of the step's outputs.
-// Writes gd (N) and gT (S*16); accumulates gd0 and the feature / MLP gradients.
-void step_backward(const BALevel& lv, int b, const Vec& mlp, const double* d, const double* d0, const double* T,
-                   const BAOptions& o, const Calc& c, const double* gdn, const double* gTn, double* gd, double* gd0,
-                   double* gT, BALevelGrads& gr) {
-  const int N = c.N, S6 = c.S6, S = lv.S, C = lv.C, H = lv.H, W = lv.W;
-  const double lam = c.lambda, mu = o.depth_prior;
-  // Pose composition T_new = E T, E = exp(dxi).
+// Backward of the pose composition T_new = E T, E = exp(dxi): writes gT (S*16) from gTn and
+// returns dL/ddxi.
+Vec pose_update_backward(const BALevel& lv, const Calc& c, const double* T, const double* gTn, double* gT) {
+  const int S6 = c.S6, S = lv.S;
   Vec gdxi(S6, 0);
   for (int s = 0; s < S; ++s) {
     M3<double> Re;
@@ -295,72 +291,23 @@ void step_backward(const BALevel& lv, int b, const Vec& mlp, const double* d, co
       gdxi[6 * s + 3 + k] = gw[k];
     }
   }
-  // Step bound and depth back-substitution.
-  Vec gdd(N);
-  for (int p = 0; p < N; ++p) {
-    gd[p] = gdn[p];
-    double g = gdn[p];
-    if (o.bounded()) {
-      if (d[p] == 0) {
-        g = 0;
-      } else {
-        const double sc = o.tau * d[p], th = std::tanh(c.dd_raw[p] / sc), sech2 = 1 - th * th;
-        gd[p] += gdn[p] * (o.tau * th - sech2 * c.dd_raw[p] / d[p]);
-        g = gdn[p] * sech2;
-      }
-    }
-    gdd[p] = g;
-    const double* wp = &c.w[static_cast<size_t>(p) * S6];
-    for (int x = 0; x < S6; ++x) gdxi[x] -= g * wp[x] / c.ht[p];
-  }
-  // dxi = -M^-1 b: y = M^-1 G, dL/db = -y, dL/dM = -(y dxi^T + dxi y^T) / 2.
-  Vec y = chol_solve(c.L, S6, gdxi);
-  Vec gM(static_cast<size_t>(S6) * S6);
-  for (int x = 0; x < S6; ++x)
-    for (int z = 0; z < S6; ++z) gM[x * S6 + z] = -0.5 * (y[x] * c.dxi[z] + c.dxi[x] * y[z]);
-  // Per pixel: through M, b and dd to e', w, h~; then damping and the prior.
-  Vec gh(N), ge(N), gw(static_cast<size_t>(N) * S6);
-  double glam = 0, ghbar = 0;
-  for (int p = 0; p < N; ++p) {
-    const double* wp = &c.w[static_cast<size_t>(p) * S6];
-    const double ht = c.ht[p];
-    double yw = 0, wMw = 0;
-    for (int x = 0; x < S6; ++x) {
-      yw += y[x] * wp[x];
-      double Mw = 0;
-      for (int z = 0; z < S6; ++z) Mw += gM[x * S6 + z] * wp[z];
-      wMw += wp[x] * Mw;
-      gw[static_cast<size_t>(p) * S6 + x] = (-gdd[p] * c.dxi[x] - 2 * Mw + y[x] * c.ep[p]) / ht;
-    }
-    const double gep = (-gdd[p] + yw) / ht;
-    const double ght = -gdd[p] * c.dd_raw[p] / ht + (wMw - yw * c.ep[p]) / (ht * ht);
-    const double ghp = (1 + lam) * ght;
-    glam += ght * c.hp[p];
-    ghbar += mu * (ghp + gep * (d[p] - d0[p]));
-    gd[p] += gep * mu * c.hbar;
-    gd0[p] -= gep * mu * c.hbar;
-    gh[p] = ghp;
-    ge[p] = gep;
-  }
-  for (int p = 0; p < N; ++p) gh[p] += ghbar / N;
-  // Damped pose blocks: H~ = H + lambda diag(H) + eps I.
-  Vec gH(36 * S), gg(S6);
-  for (int s = 0; s < S; ++s)
-    for (int x = 0; x < 6; ++x)
-      for (int z = 0; z < 6; ++z) {
-        double v = gM[(6 * s + x) * S6 + 6 * s + z];
-        if (x == z) {
-          glam += v * c.H[36 * s + 7 * x];
-          v *= 1 + lam;
-        }
-        gH[36 * s + 6 * x + z] = v;
-      }
-  for (int x = 0; x < S6; ++x) gg[x] = -y[x];
-  // Damping MLP.
-  Vec gm(C);
-  ba_mlp_backward(mlp, C, c.m.data(), glam, gr.mlp, gm.data());
+  return gdxi;
+}
+
+// The gradients of the per-pixel terms and the pose blocks, for the accumulation's backward.
+struct TermGrads {
+  Vec gh, ge, gw;  // dL/dh, dL/de (N each), dL/dw (N x 6S)
+  Vec gH, gg;      // dL/dH_ss (S x 36), dL/dg (6S)
+  Vec gm;          // dL/dm, the MLP's input statistics (C)
+};
+
+// Backward of the accumulation: residuals, Jacobians and the geometry behind them, into gd,
+// gT and the feature gradients.
+void accumulation_backward(const BALevel& lv, int b, const double* d, const double* T, const BAOptions& o,
+                           const Calc& c, const TermGrads& tg, double* gd, double* gT, BALevelGrads& gr) {
+  const int N = c.N, S6 = c.S6, S = lv.S, C = lv.C, H = lv.H, W = lv.W;
+  const Vec &gh = tg.gh, &ge = tg.ge, &gw = tg.gw, &gH = tg.gH, &gg = tg.gg, &gm = tg.gm;
   const double inv_cnt = 1.0 / std::max(c.cnt, 1.0);
-  // Accumulation: residuals, Jacobians and the geometry behind them.
   const double* K = &lv.K[9 * b];
   const double fx = K[0], fy = K[4];
   for (int p = 0; p < N; ++p) {
@@ -434,6 +381,84 @@ void step_backward(const BALevel& lv, int b, const Vec& mlp, const double* d, co
       gd[p] += dot3(gX, G.a);
     }
   }
+}
+
+// Backward of one step for one batch element. gdn, gTn: gradients of the step's outputs.
+// Writes gd (N) and gT (S*16); accumulates gd0 and the feature / MLP gradients.
+void step_backward(const BALevel& lv, int b, const Vec& mlp, const double* d, const double* d0, const double* T,
+                   const BAOptions& o, const Calc& c, const double* gdn, const double* gTn, double* gd, double* gd0,
+                   double* gT, BALevelGrads& gr) {
+  const int N = c.N, S6 = c.S6, S = lv.S, C = lv.C;
+  const double lam = c.lambda, mu = o.depth_prior;
+  Vec gdxi = pose_update_backward(lv, c, T, gTn, gT);
+  // Step bound and depth back-substitution.
+  Vec gdd(N);
+  for (int p = 0; p < N; ++p) {
+    gd[p] = gdn[p];
+    double g = gdn[p];
+    if (o.bounded()) {
+      if (d[p] == 0) {
+        g = 0;
+      } else {
+        const double sc = o.tau * d[p], th = std::tanh(c.dd_raw[p] / sc), sech2 = 1 - th * th;
+        gd[p] += gdn[p] * (o.tau * th - sech2 * c.dd_raw[p] / d[p]);
+        g = gdn[p] * sech2;
+      }
+    }
+    gdd[p] = g;
+    const double* wp = &c.w[static_cast<size_t>(p) * S6];
+    for (int x = 0; x < S6; ++x) gdxi[x] -= g * wp[x] / c.ht[p];
+  }
+  // dxi = -M^-1 b: y = M^-1 G, dL/db = -y, dL/dM = -(y dxi^T + dxi y^T) / 2.
+  Vec y = chol_solve(c.L, S6, gdxi);
+  Vec gM(static_cast<size_t>(S6) * S6);
+  for (int x = 0; x < S6; ++x)
+    for (int z = 0; z < S6; ++z) gM[x * S6 + z] = -0.5 * (y[x] * c.dxi[z] + c.dxi[x] * y[z]);
+  // Per pixel: through M, b and dd to e', w, h~; then damping and the prior.
+  TermGrads tg;
+  Vec &gh = tg.gh, &ge = tg.ge, &gw = tg.gw;
+  gh.resize(N), ge.resize(N), gw.resize(static_cast<size_t>(N) * S6);
+  double glam = 0, ghbar = 0;
+  for (int p = 0; p < N; ++p) {
+    const double* wp = &c.w[static_cast<size_t>(p) * S6];
+    const double ht = c.ht[p];
+    double yw = 0, wMw = 0;
+    for (int x = 0; x < S6; ++x) {
+      yw += y[x] * wp[x];
+      double Mw = 0;
+      for (int z = 0; z < S6; ++z) Mw += gM[x * S6 + z] * wp[z];
+      wMw += wp[x] * Mw;
+      gw[static_cast<size_t>(p) * S6 + x] = (-gdd[p] * c.dxi[x] - 2 * Mw + y[x] * c.ep[p]) / ht;
+    }
+    const double gep = (-gdd[p] + yw) / ht;
+    const double ght = -gdd[p] * c.dd_raw[p] / ht + (wMw - yw * c.ep[p]) / (ht * ht);
+    const double ghp = (1 + lam) * ght;
+    glam += ght * c.hp[p];
+    ghbar += mu * (ghp + gep * (d[p] - d0[p]));
+    gd[p] += gep * mu * c.hbar;
+    gd0[p] -= gep * mu * c.hbar;
+    gh[p] = ghp;
+    ge[p] = gep;
+  }
+  for (int p = 0; p < N; ++p) gh[p] += ghbar / N;
+  // Damped pose blocks: H~ = H + lambda diag(H) + eps I.
+  Vec &gH = tg.gH, &gg = tg.gg;
+  gH.resize(36 * S), gg.resize(S6);
+  for (int s = 0; s < S; ++s)
+    for (int x = 0; x < 6; ++x)
+      for (int z = 0; z < 6; ++z) {
+        double v = gM[(6 * s + x) * S6 + 6 * s + z];
+        if (x == z) {
+          glam += v * c.H[36 * s + 7 * x];
+          v *= 1 + lam;
+        }
+        gH[36 * s + 6 * x + z] = v;
+      }
+  for (int x = 0; x < S6; ++x) gg[x] = -y[x];
+  // Damping MLP.
+  tg.gm.resize(C);
+  ba_mlp_backward(mlp, C, c.m.data(), glam, gr.mlp, tg.gm.data());
+  accumulation_backward(lv, b, d, T, o, c, tg, gd, gT, gr);
 }
 
 }  // namespace
