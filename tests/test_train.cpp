@@ -287,7 +287,7 @@ TEST_F(TrainTest, WeightAverageFollowsItsRecurrenceAndSurvivesResume) {
     train::load_weights(plain.checkpoint_path(), p, c.model.to_metadata(), true);
     FAIL() << "a checkpoint without an average gave one";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("without --ema"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("no moving average of the weights"), std::string::npos) << e.what();
   }
 }
 

@@ -209,6 +209,78 @@ static void pose_check(Device& dev, const std::string& ckpt, const model::ModelC
               images.c_str(), n, cs / n, np / n, ng / n);
 }
 
+// The evaluation path scored with known answers: the ground truth itself (~0), a flat map, and
+// an inverse-of-row ground plane (near at the bottom), which must beat flat.
+static void print_baselines(const data::GeneratedDataset& ds) {
+  eval::SplitEvalOptions so;
+  so.progress = false;
+  std::vector<cv::Mat> gts;
+  so.on_frame = [&](int64_t, const cv::Mat&, const cv::Mat& gt, const cv::Mat&) { gts.push_back(gt.clone()); };
+  auto flat = [](const cv::Mat& rgb) { return cv::Mat(rgb.rows, rgb.cols, CV_32F, cv::Scalar(10.0f)); };
+  const auto rf = eval::evaluate_depth_split(ds.root, ds.test_split, flat, so);
+  so.on_frame = nullptr;
+  size_t k = 0;
+  const auto rg = eval::evaluate_depth_split(ds.root, ds.test_split, [&](const cv::Mat&) {
+    cv::Mat g = gts.at(k++).clone();
+    g.setTo(1.0f, g <= 0);  // no lidar there: masked by the metric anyway
+    return g;
+  }, so);
+  const auto rp = eval::evaluate_depth_split(ds.root, ds.test_split, [](const cv::Mat& rgb) {
+    cv::Mat d(rgb.rows, rgb.cols, CV_32F);
+    for (int y = 0; y < rgb.rows; ++y)
+      d.row(y).setTo(std::min(80.0, 1.0 / std::max(static_cast<double>(y) / rgb.rows - 0.45, 0.0125)));
+    return d;
+  }, so);
+  std::printf("abs_rel: ground truth %.4f, flat %.4f, ground plane %.4f\n", rg.mean.abs_rel, rf.mean.abs_rel,
+              rp.mean.abs_rel);
+}
+
+// The steps on the one batch: the loss terms, the gradient norm per parameter group and, every
+// 10 steps, the batch's own depth abs_rel.
+static void run_steps(train::Trainer& tr, const model::StepInputs& in, const data::Batch& b, const std::string& root,
+                      const model::ModelConfig& mc, int64_t steps) {
+  auto& P = tr.params();
+  auto group = [](const std::string& n) {
+    if (n.rfind("encoder.", 0) == 0) return "depth_encoder";
+    if (n.rfind("depth.", 0) == 0) return "depth_decoder";
+    if (n.rfind("pose", 0) == 0) return "pose";
+    if (n.rfind("ba.", 0) == 0) return "ba";
+    return "other";
+  };
+  for (int k = 0; k < 2; ++k) {
+    const Eigen::Matrix4d T = exact_pose(root, b.ids[0], k == 0 ? -1 : 1);
+    std::printf("exact pose of batch 0 source %d: t = (%.4f %.4f %.4f)\n", k, T(0, 3), T(1, 3), T(2, 3));
+  }
+  for (int s = 1; s <= steps; ++s) {
+    auto t = tr.step(in);
+    {
+      auto T = tr.model().executor().tensor(tr.model().pose_out).download();
+      std::printf("  t(b0,s0) = (%.5f %.5f %.5f) t(b0,s1) = (%.5f %.5f %.5f)\n", T[3], T[7], T[11], T[19], T[23], T[27]);
+    }
+    std::map<std::string, double> g;
+    const auto grads = P.grads().download();
+    for (size_t i = 0; i < P.size(); ++i) {
+      const auto& e = P.entry(static_cast<int>(i));
+      if (!e.trainable) continue;
+      double ss = 0;
+      int64_t numel = 1;
+      for (auto d : e.shape) numel *= d;
+      for (int64_t k = 0; k < numel; ++k) ss += double(grads[e.offset + k]) * grads[e.offset + k];
+      g[group(e.name)] += ss;
+    }
+    std::printf("step %3d loss %.5f photo %.5f %.5f %.5f %.5f smooth0 %.2e |g| %.3e", s, t["loss"], t["photometric_0"],
+                t["photometric_1"], t["photometric_2"], t["photometric_3"], t["smoothness_0"], t["grad_norm"]);
+    if (s % 10 == 0 || s == 1)
+      std::printf(" batch_abs_rel %.4f", batch_abs_rel(root, b, tr.model().executor().tensor(tr.model().disp0).download(),
+                                                      mc.min_depth, mc.max_depth));
+    if ((s % 10 == 0 || s == 1) && mc.ba != model::BAMode::Off)
+      std::printf(" (after BA %.4f)", batch_abs_rel(root, b, tr.model().executor().tensor(tr.model().depth_out).download(), 0, 0));
+    for (auto& [k, v] : g) std::printf(" %s %.2e", k.c_str(), std::sqrt(v));
+    std::printf("\n");
+    std::fflush(stdout);
+  }
+}
+
 int main(int argc, char** argv) {
   // The main command's options, by the same names and checks; a learning check's own defaults:
   // BA off, 40 steps at Monodepth2's rate.
@@ -263,29 +335,7 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (baselines) {
-      // The evaluation path scored with known answers: the ground truth itself (~0), a flat
-      // map, and an inverse-of-row ground plane (near at the bottom), which must beat flat.
-      eval::SplitEvalOptions so;
-      so.progress = false;
-      std::vector<cv::Mat> gts;
-      so.on_frame = [&](int64_t, const cv::Mat&, const cv::Mat& gt, const cv::Mat&) { gts.push_back(gt.clone()); };
-      auto flat = [](const cv::Mat& rgb) { return cv::Mat(rgb.rows, rgb.cols, CV_32F, cv::Scalar(10.0f)); };
-      const auto rf = eval::evaluate_depth_split(ds.root, ds.test_split, flat, so);
-      so.on_frame = nullptr;
-      size_t k = 0;
-      const auto rg = eval::evaluate_depth_split(ds.root, ds.test_split, [&](const cv::Mat&) {
-        cv::Mat g = gts.at(k++).clone();
-        g.setTo(1.0f, g <= 0);  // no lidar there: masked by the metric anyway
-        return g;
-      }, so);
-      const auto rp = eval::evaluate_depth_split(ds.root, ds.test_split, [](const cv::Mat& rgb) {
-        cv::Mat d(rgb.rows, rgb.cols, CV_32F);
-        for (int y = 0; y < rgb.rows; ++y)
-          d.row(y).setTo(std::min(80.0, 1.0 / std::max(static_cast<double>(y) / rgb.rows - 0.45, 0.0125)));
-        return d;
-      }, so);
-      std::printf("abs_rel: ground truth %.4f, flat %.4f, ground plane %.4f\n", rg.mean.abs_rel, rf.mean.abs_rel,
-                  rp.mean.abs_rel);
+      print_baselines(ds);
       return 0;
     }
     train::Trainer tr(dev, tc);
@@ -309,46 +359,7 @@ int main(int argc, char** argv) {
       gt_check(ds.root, b, in, tc.model.sources);
       return 0;
     }
-    auto& P = tr.params();
-    auto group = [](const std::string& n) {
-      if (n.rfind("encoder.", 0) == 0) return "depth_encoder";
-      if (n.rfind("depth.", 0) == 0) return "depth_decoder";
-      if (n.rfind("pose", 0) == 0) return "pose";
-      if (n.rfind("ba.", 0) == 0) return "ba";
-      return "other";
-    };
-    for (int k = 0; k < 2; ++k) {
-      const Eigen::Matrix4d T = exact_pose(ds.root, b.ids[0], k == 0 ? -1 : 1);
-      std::printf("exact pose of batch 0 source %d: t = (%.4f %.4f %.4f)\n", k, T(0, 3), T(1, 3), T(2, 3));
-    }
-    for (int s = 1; s <= steps; ++s) {
-      auto t = tr.step(in);
-      {
-        auto T = tr.model().executor().tensor(tr.model().pose_out).download();
-        std::printf("  t(b0,s0) = (%.5f %.5f %.5f) t(b0,s1) = (%.5f %.5f %.5f)\n", T[3], T[7], T[11], T[19], T[23], T[27]);
-      }
-      std::map<std::string, double> g;
-      const auto grads = P.grads().download();
-      for (size_t i = 0; i < P.size(); ++i) {
-        const auto& e = P.entry(static_cast<int>(i));
-        if (!e.trainable) continue;
-        double ss = 0;
-        int64_t numel = 1;
-        for (auto d : e.shape) numel *= d;
-        for (int64_t k = 0; k < numel; ++k) ss += double(grads[e.offset + k]) * grads[e.offset + k];
-        g[group(e.name)] += ss;
-      }
-      std::printf("step %3d loss %.5f photo %.5f %.5f %.5f %.5f smooth0 %.2e |g| %.3e", s, t["loss"], t["photometric_0"],
-                  t["photometric_1"], t["photometric_2"], t["photometric_3"], t["smoothness_0"], t["grad_norm"]);
-      if (s % 10 == 0 || s == 1)
-        std::printf(" batch_abs_rel %.4f", batch_abs_rel(ds.root, b, tr.model().executor().tensor(tr.model().disp0).download(),
-                                                        tc.model.min_depth, tc.model.max_depth));
-      if ((s % 10 == 0 || s == 1) && tc.model.ba != model::BAMode::Off)
-        std::printf(" (after BA %.4f)", batch_abs_rel(ds.root, b, tr.model().executor().tensor(tr.model().depth_out).download(), 0, 0));
-      for (auto& [k, v] : g) std::printf(" %s %.2e", k.c_str(), std::sqrt(v));
-      std::printf("\n");
-      std::fflush(stdout);
-    }
+    run_steps(tr, in, b, ds.root, tc.model, steps);
     auto T = tr.model().executor().tensor(tr.model().pose_out).download();
     std::printf("pose of batch 0 source 0: t = (%.4f %.4f %.4f)\n", T[3], T[7], T[11]);
     return 0;

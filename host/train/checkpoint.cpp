@@ -125,7 +125,7 @@ void load_weights(const std::string& path, graph::ParamStore& params, const std:
   TensorFile f = read_checked(path);
   check_config(f, path, config);
   if (average && !f.metadata.count("train.ema_decay"))
-    fail("checkpoint ", path, " has no weight average: its run was trained without --ema");
+    fail("checkpoint ", path, " holds no moving average of the weights: its run kept none");
   params.load_from(f, false, average ? "ema." : "");
 }
 
