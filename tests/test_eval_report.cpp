@@ -129,8 +129,9 @@ TEST(EvalReport, RunFolderToPages) {
   ReportOutputs r = write_report(in, out.string());
   ASSERT_TRUE(fs::exists(r.markdown));
   ASSERT_TRUE(fs::exists(r.html));
-  for (const char* p : {"loss.png", "frames.png", "trajectory.png", "curve_0.png"})
+  for (const char* p : {"loss.png", "frames.png", "trajectory.png", "curves.png"})
     EXPECT_TRUE(fs::exists(out / p)) << p;
+  EXPECT_FALSE(fs::exists(out / "curve_0.png"));  // the other curves share one grid
   EXPECT_EQ(r.pictures.size(), 4u);
 
   std::string md = slurp(r.markdown), html = slurp(r.html);
@@ -145,6 +146,12 @@ TEST(EvalReport, RunFolderToPages) {
   EXPECT_EQ(md.find("note"), std::string::npos);  // non-numeric keys are not plotted
   EXPECT_NE(html.find("<img src=\"frames.png\""), std::string::npos);
   EXPECT_NE(html.find("<th>abs_rel</th>"), std::string::npos);
+  // The page opens with the results and the pictures; the curves come after them.
+  const size_t curves = md.find("## Training curves");
+  ASSERT_NE(curves, std::string::npos);
+  EXPECT_LT(md.find("| abs_rel |"), curves);
+  EXPECT_LT(md.find("frames.png"), curves);
+  EXPECT_LT(md.find("trajectory.png"), curves);
 
   // The grid: 3 columns (input, ground truth, prediction) x 2 rows of 400-wide cells.
   cv::Mat grid = cv::imread((out / "frames.png").string());

@@ -205,16 +205,21 @@ void add_log_section(Page& page, const std::vector<nlohmann::json>& log, int smo
   write_picture((fs::path(out) / "loss.png").string(), plot_lines(losses, o));
   res.pictures.push_back((fs::path(out) / "loss.png").string());
   page.picture("loss.png", "loss curves");
-  for (size_t i = 0; i < others.size(); ++i) {
-    PlotOptions so = o;
-    so.title = others[i].name;
-    so.ylabel = others[i].name;
-    so.height = 300;
-    so.log_y = wants_log_scale({others[i]});
-    std::string file = "curve_" + std::to_string(i) + ".png";
-    write_picture((fs::path(out) / file).string(), plot_lines({others[i]}, so));
-    res.pictures.push_back((fs::path(out) / file).string());
-    page.picture(file, others[i].name);
+  // Every other series in one grid of small plots, four a row.
+  if (!others.empty()) {
+    std::vector<std::vector<cv::Mat>> rows;
+    for (size_t i = 0; i < others.size(); ++i) {
+      PlotOptions so = o;
+      so.title = others[i].name;
+      so.ylabel = others[i].name;
+      so.height = 300;
+      so.log_y = wants_log_scale({others[i]});
+      if (i % 4 == 0) rows.emplace_back();
+      rows.back().push_back(plot_lines({others[i]}, so));
+    }
+    write_picture((fs::path(out) / "curves.png").string(), picture_grid(rows, {}, 400));
+    res.pictures.push_back((fs::path(out) / "curves.png").string());
+    page.picture("curves.png", "the other logged values");
   }
   // Last and best value of each series.
   Table t;
@@ -296,10 +301,6 @@ ReportOutputs write_report(const ReportInputs& in, const std::string& out_dir) {
   page.heading(in.title, 1);
   if (!in.run_dir.empty()) page.para("Run: " + in.run_dir);
 
-  std::vector<nlohmann::json> log = in.log;
-  if (log.empty() && !in.log_path.empty()) log = read_json_lines(in.log_path);
-  if (!log.empty()) add_log_section(page, log, in.smooth, out_dir, res);
-
   nlohmann::json ev = in.eval;
   if (ev.is_null() && !in.eval_path.empty()) {
     std::ifstream f(in.eval_path);
@@ -368,6 +369,11 @@ ReportOutputs write_report(const ReportInputs& in, const std::string& out_dir) {
     page.picture("trajectory.png", "trajectory, top view");
     if (!note.empty()) page.para(note);
   }
+
+  // The results and pictures first, the training curves after them.
+  std::vector<nlohmann::json> log = in.log;
+  if (log.empty() && !in.log_path.empty()) log = read_json_lines(in.log_path);
+  if (!log.empty()) add_log_section(page, log, in.smooth, out_dir, res);
 
   res.markdown = (fs::path(out_dir) / "report.md").string();
   res.html = (fs::path(out_dir) / "report.html").string();
