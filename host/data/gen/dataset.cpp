@@ -311,6 +311,81 @@ void write_drive_meta(const Sequence& q, const GenerateConfig& cfg, const KittiC
   write_text_file(path_str(d / "exact" / "frames.txt"), ftxt);
 }
 
+// An odometry sequence's times, calibration, poses and exact poses.
+void write_odometry_meta(const Sequence& q, const fs::path& root, const KittiCalib& calib) {
+  const Scene& S = *q.scene;
+  std::string times;
+  for (const auto& f : S.frames) times += fmt_e(f.t) + "\n";
+  write_text_file(path_str(fs::path(q.dir) / "times.txt"), times);
+  OdometryCalib oc;
+  for (int c = 0; c < 4; ++c) oc.P[static_cast<size_t>(c)] = calib.cam[static_cast<size_t>(c)].P_rect;
+  oc.Tr = calib.velo_to_rect0();
+  oc.has_Tr = true;
+  write_text_file(path_str(fs::path(q.dir) / "calib.txt"), format_odometry_calib(oc));
+  std::vector<Eigen::Matrix4d> poses;
+  const Eigen::Matrix4d T0inv = gen::world_from_rect0(calib, S.frames[0].T_world_imu).inverse();
+  for (const auto& f : S.frames) poses.push_back(T0inv * gen::world_from_rect0(calib, f.T_world_imu));
+  write_text_file(path_str(root / "odometry" / "poses" / (q.name + ".txt")), format_odometry_poses(poses));
+  std::string exact;
+  for (const auto& T : poses) {
+    for (int k = 0; k < 12; ++k) exact += (k ? " " : "") + fmt_exact(T(k / 4, k % 4));
+    exact += "\n";
+  }
+  write_text_file(path_str(root / "odometry" / "exact" / (q.name + ".txt")), exact);
+}
+
+// The split lists: the test drives' evenly spaced frames, the others' frames (both cameras)
+// into train and val by a hash of the frame.
+void write_splits(const std::vector<Sequence>& seqs, const GeneratedDataset& out, const GenerateConfig& cfg) {
+  std::vector<SplitEntry> train, val, test;
+  for (const Sequence& q : seqs) {
+    if (q.kind != Kind::Raw) continue;
+    const int n = static_cast<int>(q.scene->frames.size());
+    const bool is_test = std::find(out.test_drives.begin(), out.test_drives.end(), q.name) != out.test_drives.end();
+    if (is_test) {
+      const int m = std::min(cfg.test_list_per_drive, n);
+      for (int k = 0; k < m; ++k) {
+        const int f = m == 1 ? n / 2 : 2 + static_cast<int>(std::lround(k * (n - 5.0) / (m - 1)));
+        test.push_back({q.name, std::clamp(f, 0, n - 1), 'l'});
+      }
+    } else {
+      for (int f = 1; f + 1 < n; ++f) {
+        const bool is_val = unit_from_bits(hash_key(cfg.seed, 0x7a1ull, static_cast<uint64_t>(q.number), static_cast<uint64_t>(f))) <
+                            cfg.val_fraction;
+        for (char side : {'l', 'r'}) (is_val ? val : train).push_back({q.name, f, side});
+      }
+    }
+  }
+  if (!train.empty()) write_split(out.train_split, train);
+  if (!val.empty()) write_split(out.val_split, val);
+  if (!test.empty()) write_split(out.test_split, test);
+}
+
+// Cityscapes-style sequence i: 30 frames at 17 fps through a Cityscapes camera at cs_w x cs_h.
+Sequence cityscapes_sequence(const GenerateConfig& cfg, const GeneratedDataset& out, int i, int cs_w, int cs_h,
+                             const std::vector<gen::PhotoTexture>& photos) {
+  Sequence q;
+  q.kind = Kind::Cityscapes;
+  q.number = i;
+  q.name = "gencity";
+  q.dir = out.cityscapes_root;
+  gen::SceneParams sp = cfg.scene;
+  sp.fps = 17;
+  q.scene = std::make_unique<Scene>(gen::make_scene(sp, hash_key(cfg.seed, 0xc17ull, static_cast<uint64_t>(i)), 30, &photos));
+  CityscapesCamera cam;
+  cam.fx = cam.fy = 2262.52 * cs_w / 2048.0;
+  cam.u0 = (1096.98 + 0.5) * cs_w / 2048.0 - 0.5;
+  cam.v0 = (513.137 + 0.5) * cs_h / 1024.0 - 0.5;
+  cam.baseline = 0.209313;
+  cam.pitch = 0.038;
+  cam.x = 1.7;
+  cam.y = 0.1;
+  cam.z = 1.22;
+  // What the json stores (rounded by its printing) is what is rendered.
+  q.cs_cam = parse_cityscapes_camera(format_cityscapes_camera(cam), "generated");
+  return q;
+}
+
 }  // namespace
 
 GeneratedDataset generate_dataset(const GenerateConfig& cfg) {
@@ -368,28 +443,7 @@ GeneratedDataset generate_dataset(const GenerateConfig& cfg) {
     seqs.push_back(std::move(q));
   }
   const int cs_w = cfg.width, cs_h = std::max(8, cfg.width / 2);
-  for (int i = 0; i < cfg.cityscapes_sequences; ++i) {
-    Sequence q;
-    q.kind = Kind::Cityscapes;
-    q.number = i;
-    q.name = "gencity";
-    q.dir = out.cityscapes_root;
-    gen::SceneParams sp = cfg.scene;
-    sp.fps = 17;
-    q.scene = std::make_unique<Scene>(gen::make_scene(sp, hash_key(cfg.seed, 0xc17ull, static_cast<uint64_t>(i)), 30, &photos));
-    CityscapesCamera cam;
-    cam.fx = cam.fy = 2262.52 * cs_w / 2048.0;
-    cam.u0 = (1096.98 + 0.5) * cs_w / 2048.0 - 0.5;
-    cam.v0 = (513.137 + 0.5) * cs_h / 1024.0 - 0.5;
-    cam.baseline = 0.209313;
-    cam.pitch = 0.038;
-    cam.x = 1.7;
-    cam.y = 0.1;
-    cam.z = 1.22;
-    // What the json stores (rounded by its printing) is what is rendered.
-    q.cs_cam = parse_cityscapes_camera(format_cityscapes_camera(cam), "generated");
-    seqs.push_back(std::move(q));
-  }
+  for (int i = 0; i < cfg.cityscapes_sequences; ++i) seqs.push_back(cityscapes_sequence(cfg, out, i, cs_w, cs_h, photos));
 
   std::vector<Job> jobs;
   for (size_t s = 0; s < seqs.size(); ++s)
@@ -435,54 +489,11 @@ GeneratedDataset generate_dataset(const GenerateConfig& cfg) {
 
   // Per-sequence files.
   for (const Sequence& q : seqs) {
-    const Scene& S = *q.scene;
-    if (q.kind == Kind::Raw) {
-      write_drive_meta(q, cfg, calib);
-    } else if (q.kind == Kind::Odometry) {
-      std::string times;
-      for (const auto& f : S.frames) times += fmt_e(f.t) + "\n";
-      write_text_file(path_str(fs::path(q.dir) / "times.txt"), times);
-      OdometryCalib oc;
-      for (int c = 0; c < 4; ++c) oc.P[static_cast<size_t>(c)] = calib.cam[static_cast<size_t>(c)].P_rect;
-      oc.Tr = calib.velo_to_rect0();
-      oc.has_Tr = true;
-      write_text_file(path_str(fs::path(q.dir) / "calib.txt"), format_odometry_calib(oc));
-      std::vector<Eigen::Matrix4d> poses;
-      const Eigen::Matrix4d T0inv = gen::world_from_rect0(calib, S.frames[0].T_world_imu).inverse();
-      for (const auto& f : S.frames) poses.push_back(T0inv * gen::world_from_rect0(calib, f.T_world_imu));
-      write_text_file(path_str(root / "odometry" / "poses" / (q.name + ".txt")), format_odometry_poses(poses));
-      std::string exact;
-      for (const auto& T : poses) {
-        for (int k = 0; k < 12; ++k) exact += (k ? " " : "") + fmt_exact(T(k / 4, k % 4));
-        exact += "\n";
-      }
-      write_text_file(path_str(root / "odometry" / "exact" / (q.name + ".txt")), exact);
-    }
+    if (q.kind == Kind::Raw) write_drive_meta(q, cfg, calib);
+    if (q.kind == Kind::Odometry) write_odometry_meta(q, root, calib);
   }
 
-  // Split lists.
-  std::vector<SplitEntry> train, val, test;
-  for (const Sequence& q : seqs) {
-    if (q.kind != Kind::Raw) continue;
-    const int n = static_cast<int>(q.scene->frames.size());
-    const bool is_test = std::find(out.test_drives.begin(), out.test_drives.end(), q.name) != out.test_drives.end();
-    if (is_test) {
-      const int m = std::min(cfg.test_list_per_drive, n);
-      for (int k = 0; k < m; ++k) {
-        const int f = m == 1 ? n / 2 : 2 + static_cast<int>(std::lround(k * (n - 5.0) / (m - 1)));
-        test.push_back({q.name, std::clamp(f, 0, n - 1), 'l'});
-      }
-    } else {
-      for (int f = 1; f + 1 < n; ++f) {
-        const bool is_val = unit_from_bits(hash_key(cfg.seed, 0x7a1ull, static_cast<uint64_t>(q.number), static_cast<uint64_t>(f))) <
-                            cfg.val_fraction;
-        for (char side : {'l', 'r'}) (is_val ? val : train).push_back({q.name, f, side});
-      }
-    }
-  }
-  if (!train.empty()) write_split(out.train_split, train);
-  if (!val.empty()) write_split(out.val_split, val);
-  if (!test.empty()) write_split(out.test_split, test);
+  write_splits(seqs, out, cfg);
   write_text_file(path_str(marker), generation_marker(cfg));
   return out;
 }
