@@ -15,9 +15,7 @@ using graph::NodeSpec;
 // ---- the training graph ----
 
 struct TrainHandles {
-  Value frames, pairs, target, K, pose;
-  std::vector<Value> sources;
-  std::vector<ScaledK> K_scaled;
+  TrainInputs in;
   std::vector<std::pair<std::string, Value>> terms;
   Value disp0, depth_out, warped0, pose_init, pose_out;
 };
@@ -28,16 +26,16 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   const bool ba = cfg.ba != BAMode::Off;
   const int F = ba ? S + 1 : 1;
   TrainHandles h;
-  h.frames = g.input("frames", {B * F, 3, H, W});
+  h.in.frames = g.input("frames", {B * F, 3, H, W});
   // Given poses replace the pose network, so its image pairs are not an input then.
-  if (!cfg.given_pose) h.pairs = g.input("pairs", {B * S, 6, H, W});
-  h.target = g.input("target", {B, 3, H, W});
-  for (int s = 0; s < S; ++s) h.sources.push_back(g.input("source_" + std::to_string(s), {B, 3, H, W}));
-  h.K = g.input("K", {B, 3, 3});
+  if (!cfg.given_pose) h.in.pairs = g.input("pairs", {B * S, 6, H, W});
+  h.in.target = g.input("target", {B, 3, H, W});
+  for (int s = 0; s < S; ++s) h.in.sources.push_back(g.input("source_" + std::to_string(s), {B, 3, H, W}));
+  h.in.K = g.input("K", {B, 3, 3});
 
   NetworkInputs ni;
-  ni.B = B, ni.S = S, ni.frames = h.frames, ni.pairs = h.pairs, ni.K = h.K;
-  if (cfg.given_pose) ni.given_pose = h.pose = g.input("pose_given", {B, S, 4, 4});
+  ni.B = B, ni.S = S, ni.frames = h.in.frames, ni.pairs = h.in.pairs, ni.K = h.in.K;
+  if (cfg.given_pose) ni.given_pose = h.in.pose = g.input("pose_given", {B, S, 4, 4});
   ni.earlier = (S + 1) / 2;
   ni.depth_scales = cfg.scales;
   const Networks net = build_networks(L, cfg, ni);
@@ -46,7 +44,7 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   const bool at_scale = cfg.loss_at_scale_resolution;
   for (int s = 1; s < cfg.scales && at_scale; ++s) {
     const Shape ds = g.shape(disps[s]);
-    h.K_scaled.push_back({g.input("K_" + std::to_string(s), {B, 3, 3}), static_cast<int>(ds[2]), static_cast<int>(ds[3])});
+    h.in.K_scaled.push_back({g.input("K_" + std::to_string(s), {B, 3, 3}), static_cast<int>(ds[2]), static_cast<int>(ds[3])});
   }
   const Value T0 = net.T0, T = net.T;
   const Value D_hat = ba && cfg.synthesis != SynthesisDepth::Network ? net.D : depth[0];
@@ -56,19 +54,19 @@ static TrainHandles build_train_graph(Graph& g, const ModelConfig& cfg) {
   // disparity whose smoothness is penalised.
   auto scale_terms = [&](int s, const std::string& tag, Value D, Value disp) {
     const Shape ds = g.shape(disps[s]);  // a copy: adding values to the graph moves its shapes
-    Value img = s == 0 ? h.target : L.resize("target_" + std::to_string(s), h.target, ops::Resample::Area, ds[2], ds[3]);
+    Value img = s == 0 ? h.in.target : L.resize("target_" + std::to_string(s), h.in.target, ops::Resample::Area, ds[2], ds[3]);
     // The images and K the warp sees: the input's, or at this scale's size.
     const bool native = s > 0 && at_scale;
-    Value Ks = native ? h.K_scaled[s - 1].K : h.K;
-    std::vector<Value> src = h.sources;
+    Value Ks = native ? h.in.K_scaled[s - 1].K : h.in.K;
+    std::vector<Value> src = h.in.sources;
     if (native)
       for (int k = 0; k < S; ++k)
-        src[k] = L.resize("source_" + std::to_string(k) + "_" + tag, h.sources[k], ops::Resample::Area, ds[2], ds[3]);
+        src[k] = L.resize("source_" + std::to_string(k) + "_" + tag, h.in.sources[k], ops::Resample::Area, ds[2], ds[3]);
     ops::PhotometricLossOptions po = cfg.photometric;
     po.weight = 1.0f / cfg.scales;
     const std::string name = "photometric_" + tag;
     // Each warp fused into its photometric map (0.62x the time of warp + map on lavapipe).
-    Value l = warp_photometric_loss(g, name, native ? img : h.target, src, D, T, Ks, po);
+    Value l = warp_photometric_loss(g, name, native ? img : h.in.target, src, D, T, Ks, po);
     g.keep(l);
     h.terms.push_back({name, l});
     loss_terms.push_back(l);
@@ -123,13 +121,7 @@ void register_parameters(graph::ParamStore& params, const ModelConfig& cfg) {
 TrainModel::TrainModel(Device& dev, graph::ParamStore& params, const ModelConfig& cfg) : cfg_(cfg) {
   graph_ = std::make_unique<Graph>(params);
   TrainHandles h = build_train_graph(*graph_, cfg);
-  in_frames_ = h.frames;
-  in_pairs_ = h.pairs;
-  in_target_ = h.target;
-  in_K_ = h.K;
-  in_pose_ = h.pose;
-  in_sources_ = h.sources;
-  in_K_scaled_ = h.K_scaled;
+  in_ = h.in;
   terms = h.terms;
   disp0 = h.disp0;
   depth_out = h.depth_out;
@@ -140,12 +132,12 @@ TrainModel::TrainModel(Device& dev, graph::ParamStore& params, const ModelConfig
 }
 
 void TrainModel::upload(const StepInputs& in) {
-  exec_->tensor(in_frames_).upload(in.frames);
-  if (in_pairs_.valid()) exec_->tensor(in_pairs_).upload(in.pairs);
-  exec_->tensor(in_target_).upload(in.target);
-  for (size_t s = 0; s < in_sources_.size(); ++s) exec_->tensor(in_sources_[s]).upload(in.sources.at(s));
-  exec_->tensor(in_K_).upload(in.K);
-  for (const ScaledK& sk : in_K_scaled_) {
+  exec_->tensor(in_.frames).upload(in.frames);
+  if (in_.pairs.valid()) exec_->tensor(in_.pairs).upload(in.pairs);
+  exec_->tensor(in_.target).upload(in.target);
+  for (size_t s = 0; s < in_.sources.size(); ++s) exec_->tensor(in_.sources[s]).upload(in.sources.at(s));
+  exec_->tensor(in_.K).upload(in.K);
+  for (const ScaledK& sk : in_.K_scaled) {
     std::vector<float> k(in.K.size());
     for (size_t b = 0; b * 9 < in.K.size(); ++b) {
       Eigen::Matrix3d K;
@@ -155,7 +147,7 @@ void TrainModel::upload(const StepInputs& in) {
     }
     exec_->tensor(sk.K).upload(k);
   }
-  if (in_pose_.valid()) exec_->tensor(in_pose_).upload(in.pose);
+  if (in_.pose.valid()) exec_->tensor(in_.pose).upload(in.pose);
 }
 
 }  // namespace vkdba::model

@@ -34,6 +34,13 @@ struct ScaledK {
   int h, w;
 };
 
+// The training graph's inputs, which TrainModel::upload fills from StepInputs.
+struct TrainInputs {
+  graph::Value frames, pairs, target, K, pose;  // pairs invalid with given poses, pose without
+  std::vector<graph::Value> sources;
+  std::vector<ScaledK> K_scaled;  // scales 1.. (loss_at_scale_resolution only)
+};
+
 // The training graph of the whole model.
 class TrainModel {
  public:
@@ -54,9 +61,7 @@ class TrainModel {
   ModelConfig cfg_;
   std::unique_ptr<graph::Graph> graph_;
   std::unique_ptr<graph::Executor> exec_;
-  graph::Value in_frames_, in_pairs_, in_target_, in_K_, in_pose_;
-  std::vector<graph::Value> in_sources_;
-  std::vector<ScaledK> in_K_scaled_;  // scales 1.. (loss_at_scale_resolution only)
+  TrainInputs in_;
 };
 
 // Forward-only graphs for evaluation (batch-norm in evaluation mode), sharing the parameters.
