@@ -5,6 +5,8 @@
 #include <cmath>
 
 #include "host/common/error.h"
+#include "kernels/avgpool_ref.h"
+#include "kernels/resample_ref.h"
 #include "kernels/se3_ref.h"
 
 namespace vkdba::ref {
@@ -254,14 +256,10 @@ void pose_update(const double* xi, const double* T, double* Tn) {
   Tn[15] = 1;
 }
 
-// Backward of one step for one batch element. gdn, gTn: gradients of the step's outputs.
-// Writes gd (N) and gT (S*16); accumulates gd0 and the feature / MLP gradients.
-void step_backward(const BALevel& lv, int b, const Vec& mlp, const double* d, const double* d0, const double* T,
-                   const BAOptions& o, const Calc& c, const double* gdn, const double* gTn, double* gd, double* gd0,
-                   double* gT, BALevelGrads& gr) {
-  const int N = c.N, S6 = c.S6, S = lv.S, C = lv.C, H = lv.H, W = lv.W;
-  const double lam = c.lambda, mu = o.depth_prior;
-  // Pose composition T_new = E T, E = exp(dxi).
+// Backward of the pose composition T_new = E T, E = exp(dxi): writes gT (S*16) from gTn and
+// returns dL/ddxi.
+Vec pose_update_backward(const BALevel& lv, const Calc& c, const double* T, const double* gTn, double* gT) {
+  const int S6 = c.S6, S = lv.S;
   Vec gdxi(S6, 0);
   for (int s = 0; s < S; ++s) {
     M3<double> Re;
@@ -293,72 +291,23 @@ void step_backward(const BALevel& lv, int b, const Vec& mlp, const double* d, co
       gdxi[6 * s + 3 + k] = gw[k];
     }
   }
-  // Step bound and depth back-substitution.
-  Vec gdd(N);
-  for (int p = 0; p < N; ++p) {
-    gd[p] = gdn[p];
-    double g = gdn[p];
-    if (o.bounded()) {
-      if (d[p] == 0) {
-        g = 0;
-      } else {
-        const double sc = o.tau * d[p], th = std::tanh(c.dd_raw[p] / sc), sech2 = 1 - th * th;
-        gd[p] += gdn[p] * (o.tau * th - sech2 * c.dd_raw[p] / d[p]);
-        g = gdn[p] * sech2;
-      }
-    }
-    gdd[p] = g;
-    const double* wp = &c.w[static_cast<size_t>(p) * S6];
-    for (int x = 0; x < S6; ++x) gdxi[x] -= g * wp[x] / c.ht[p];
-  }
-  // dxi = -M^-1 b: y = M^-1 G, dL/db = -y, dL/dM = -(y dxi^T + dxi y^T) / 2.
-  Vec y = chol_solve(c.L, S6, gdxi);
-  Vec gM(static_cast<size_t>(S6) * S6);
-  for (int x = 0; x < S6; ++x)
-    for (int z = 0; z < S6; ++z) gM[x * S6 + z] = -0.5 * (y[x] * c.dxi[z] + c.dxi[x] * y[z]);
-  // Per pixel: through M, b and dd to e', w, h~; then damping and the prior.
-  Vec gh(N), ge(N), gw(static_cast<size_t>(N) * S6);
-  double glam = 0, ghbar = 0;
-  for (int p = 0; p < N; ++p) {
-    const double* wp = &c.w[static_cast<size_t>(p) * S6];
-    const double ht = c.ht[p];
-    double yw = 0, wMw = 0;
-    for (int x = 0; x < S6; ++x) {
-      yw += y[x] * wp[x];
-      double Mw = 0;
-      for (int z = 0; z < S6; ++z) Mw += gM[x * S6 + z] * wp[z];
-      wMw += wp[x] * Mw;
-      gw[static_cast<size_t>(p) * S6 + x] = (-gdd[p] * c.dxi[x] - 2 * Mw + y[x] * c.ep[p]) / ht;
-    }
-    const double gep = (-gdd[p] + yw) / ht;
-    const double ght = -gdd[p] * c.dd_raw[p] / ht + (wMw - yw * c.ep[p]) / (ht * ht);
-    const double ghp = (1 + lam) * ght;
-    glam += ght * c.hp[p];
-    ghbar += mu * (ghp + gep * (d[p] - d0[p]));
-    gd[p] += gep * mu * c.hbar;
-    gd0[p] -= gep * mu * c.hbar;
-    gh[p] = ghp;
-    ge[p] = gep;
-  }
-  for (int p = 0; p < N; ++p) gh[p] += ghbar / N;
-  // Damped pose blocks: H~ = H + lambda diag(H) + eps I.
-  Vec gH(36 * S), gg(S6);
-  for (int s = 0; s < S; ++s)
-    for (int x = 0; x < 6; ++x)
-      for (int z = 0; z < 6; ++z) {
-        double v = gM[(6 * s + x) * S6 + 6 * s + z];
-        if (x == z) {
-          glam += v * c.H[36 * s + 7 * x];
-          v *= 1 + lam;
-        }
-        gH[36 * s + 6 * x + z] = v;
-      }
-  for (int x = 0; x < S6; ++x) gg[x] = -y[x];
-  // Damping MLP.
-  Vec gm(C);
-  ba_mlp_backward(mlp, C, c.m.data(), glam, gr.mlp, gm.data());
+  return gdxi;
+}
+
+// The gradients of the per-pixel terms and the pose blocks, for the accumulation's backward.
+struct TermGrads {
+  Vec gh, ge, gw;  // dL/dh, dL/de (N each), dL/dw (N x 6S)
+  Vec gH, gg;      // dL/dH_ss (S x 36), dL/dg (6S)
+  Vec gm;          // dL/dm, the MLP's input statistics (C)
+};
+
+// Backward of the accumulation: residuals, Jacobians and the geometry behind them, into gd,
+// gT and the feature gradients.
+void accumulation_backward(const BALevel& lv, int b, const double* d, const double* T, const BAOptions& o,
+                           const Calc& c, const TermGrads& tg, double* gd, double* gT, BALevelGrads& gr) {
+  const int N = c.N, S6 = c.S6, S = lv.S, C = lv.C, H = lv.H, W = lv.W;
+  const Vec &gh = tg.gh, &ge = tg.ge, &gw = tg.gw, &gH = tg.gH, &gg = tg.gg, &gm = tg.gm;
   const double inv_cnt = 1.0 / std::max(c.cnt, 1.0);
-  // Accumulation: residuals, Jacobians and the geometry behind them.
   const double* K = &lv.K[9 * b];
   const double fx = K[0], fy = K[4];
   for (int p = 0; p < N; ++p) {
@@ -434,6 +383,84 @@ void step_backward(const BALevel& lv, int b, const Vec& mlp, const double* d, co
   }
 }
 
+// Backward of one step for one batch element. gdn, gTn: gradients of the step's outputs.
+// Writes gd (N) and gT (S*16); accumulates gd0 and the feature / MLP gradients.
+void step_backward(const BALevel& lv, int b, const Vec& mlp, const double* d, const double* d0, const double* T,
+                   const BAOptions& o, const Calc& c, const double* gdn, const double* gTn, double* gd, double* gd0,
+                   double* gT, BALevelGrads& gr) {
+  const int N = c.N, S6 = c.S6, S = lv.S, C = lv.C;
+  const double lam = c.lambda, mu = o.depth_prior;
+  Vec gdxi = pose_update_backward(lv, c, T, gTn, gT);
+  // Step bound and depth back-substitution.
+  Vec gdd(N);
+  for (int p = 0; p < N; ++p) {
+    gd[p] = gdn[p];
+    double g = gdn[p];
+    if (o.bounded()) {
+      if (d[p] == 0) {
+        g = 0;
+      } else {
+        const double sc = o.tau * d[p], th = std::tanh(c.dd_raw[p] / sc), sech2 = 1 - th * th;
+        gd[p] += gdn[p] * (o.tau * th - sech2 * c.dd_raw[p] / d[p]);
+        g = gdn[p] * sech2;
+      }
+    }
+    gdd[p] = g;
+    const double* wp = &c.w[static_cast<size_t>(p) * S6];
+    for (int x = 0; x < S6; ++x) gdxi[x] -= g * wp[x] / c.ht[p];
+  }
+  // dxi = -M^-1 b: y = M^-1 G, dL/db = -y, dL/dM = -(y dxi^T + dxi y^T) / 2.
+  Vec y = chol_solve(c.L, S6, gdxi);
+  Vec gM(static_cast<size_t>(S6) * S6);
+  for (int x = 0; x < S6; ++x)
+    for (int z = 0; z < S6; ++z) gM[x * S6 + z] = -0.5 * (y[x] * c.dxi[z] + c.dxi[x] * y[z]);
+  // Per pixel: through M, b and dd to e', w, h~; then damping and the prior.
+  TermGrads tg;
+  Vec &gh = tg.gh, &ge = tg.ge, &gw = tg.gw;
+  gh.resize(N), ge.resize(N), gw.resize(static_cast<size_t>(N) * S6);
+  double glam = 0, ghbar = 0;
+  for (int p = 0; p < N; ++p) {
+    const double* wp = &c.w[static_cast<size_t>(p) * S6];
+    const double ht = c.ht[p];
+    double yw = 0, wMw = 0;
+    for (int x = 0; x < S6; ++x) {
+      yw += y[x] * wp[x];
+      double Mw = 0;
+      for (int z = 0; z < S6; ++z) Mw += gM[x * S6 + z] * wp[z];
+      wMw += wp[x] * Mw;
+      gw[static_cast<size_t>(p) * S6 + x] = (-gdd[p] * c.dxi[x] - 2 * Mw + y[x] * c.ep[p]) / ht;
+    }
+    const double gep = (-gdd[p] + yw) / ht;
+    const double ght = -gdd[p] * c.dd_raw[p] / ht + (wMw - yw * c.ep[p]) / (ht * ht);
+    const double ghp = (1 + lam) * ght;
+    glam += ght * c.hp[p];
+    ghbar += mu * (ghp + gep * (d[p] - d0[p]));
+    gd[p] += gep * mu * c.hbar;
+    gd0[p] -= gep * mu * c.hbar;
+    gh[p] = ghp;
+    ge[p] = gep;
+  }
+  for (int p = 0; p < N; ++p) gh[p] += ghbar / N;
+  // Damped pose blocks: H~ = H + lambda diag(H) + eps I.
+  Vec &gH = tg.gH, &gg = tg.gg;
+  gH.resize(36 * S), gg.resize(S6);
+  for (int s = 0; s < S; ++s)
+    for (int x = 0; x < 6; ++x)
+      for (int z = 0; z < 6; ++z) {
+        double v = gM[(6 * s + x) * S6 + 6 * s + z];
+        if (x == z) {
+          glam += v * c.H[36 * s + 7 * x];
+          v *= 1 + lam;
+        }
+        gH[36 * s + 6 * x + z] = v;
+      }
+  for (int x = 0; x < S6; ++x) gg[x] = -y[x];
+  // Damping MLP.
+  tg.gm.resize(C);
+  ba_mlp_backward(mlp, C, c.m.data(), glam, gr.mlp, tg.gm.data());
+  accumulation_backward(lv, b, d, T, o, c, tg, gd, gT, gr);
+}
+
 }  // namespace
 
 void ba_level_intrinsics(const double* K, int W, int H, int Wl, int Hl, double* Kl) {
@@ -446,82 +473,10 @@ void ba_level_intrinsics(const double* K, int W, int H, int Wl, int Hl, double* 
   Kl[8] = 1;
 }
 
-// Adaptive average pooling bins: [floor(o n / m), ceil((o + 1) n / m)).
-static void bin(int o, int n, int m, int& lo, int& hi) {
-  lo = static_cast<int>((static_cast<int64_t>(o) * n) / m);
-  hi = static_cast<int>((static_cast<int64_t>(o + 1) * n + m - 1) / m);
-}
-
-Vec ba_area_down(const Vec& x, int B, int H, int W, int Hl, int Wl) {
-  Vec y(static_cast<size_t>(B) * Hl * Wl);
-  for (int b = 0; b < B; ++b)
-    for (int i = 0; i < Hl; ++i)
-      for (int j = 0; j < Wl; ++j) {
-        int i0, i1, j0, j1;
-        bin(i, H, Hl, i0, i1);
-        bin(j, W, Wl, j0, j1);
-        double s = 0;
-        for (int a = i0; a < i1; ++a)
-          for (int c = j0; c < j1; ++c) s += x[(static_cast<size_t>(b) * H + a) * W + c];
-        y[(static_cast<size_t>(b) * Hl + i) * Wl + j] = s / ((i1 - i0) * (j1 - j0));
-      }
-  return y;
-}
-
-void ba_area_down_adjoint(const Vec& gy, int B, int H, int W, int Hl, int Wl, Vec& gx) {
-  gx.resize(static_cast<size_t>(B) * H * W, 0.0);
-  for (int b = 0; b < B; ++b)
-    for (int i = 0; i < Hl; ++i)
-      for (int j = 0; j < Wl; ++j) {
-        int i0, i1, j0, j1;
-        bin(i, H, Hl, i0, i1);
-        bin(j, W, Wl, j0, j1);
-        const double g = gy[(static_cast<size_t>(b) * Hl + i) * Wl + j] / ((i1 - i0) * (j1 - j0));
-        for (int a = i0; a < i1; ++a)
-          for (int c = j0; c < j1; ++c) gx[(static_cast<size_t>(b) * H + a) * W + c] += g;
-      }
-}
-
-// align_corners=False source coordinate, clamped at 0 like PyTorch.
-static void lin(int o, int in, int out, int& i0, int& i1, double& a) {
-  double src = std::max((o + 0.5) * in / out - 0.5, 0.0);
-  i0 = std::min(static_cast<int>(src), in - 1);
-  i1 = std::min(i0 + 1, in - 1);
-  a = src - i0;
-}
-
-Vec ba_bilinear_up(const Vec& x, int B, int h, int w, int H, int W) {
-  Vec y(static_cast<size_t>(B) * H * W);
-  for (int b = 0; b < B; ++b)
-    for (int i = 0; i < H; ++i)
-      for (int j = 0; j < W; ++j) {
-        int i0, i1, j0, j1;
-        double ay, ax;
-        lin(i, h, H, i0, i1, ay);
-        lin(j, w, W, j0, j1, ax);
-        const double* xb = &x[static_cast<size_t>(b) * h * w];
-        y[(static_cast<size_t>(b) * H + i) * W + j] = (1 - ay) * ((1 - ax) * xb[i0 * w + j0] + ax * xb[i0 * w + j1]) +
-                                                       ay * ((1 - ax) * xb[i1 * w + j0] + ax * xb[i1 * w + j1]);
-      }
-  return y;
-}
-
-void ba_bilinear_up_adjoint(const Vec& gy, int B, int h, int w, int H, int W, Vec& gx) {
-  gx.resize(static_cast<size_t>(B) * h * w, 0.0);
-  for (int b = 0; b < B; ++b)
-    for (int i = 0; i < H; ++i)
-      for (int j = 0; j < W; ++j) {
-        int i0, i1, j0, j1;
-        double ay, ax;
-        lin(i, h, H, i0, i1, ay);
-        lin(j, w, W, j0, j1, ax);
-        double g = gy[(static_cast<size_t>(b) * H + i) * W + j];
-        double* xb = &gx[static_cast<size_t>(b) * h * w];
-        xb[i0 * w + j0] += g * (1 - ay) * (1 - ax);
-        xb[i0 * w + j1] += g * (1 - ay) * ax;
-        xb[i1 * w + j0] += g * ay * (1 - ax);
-        xb[i1 * w + j1] += g * ay * ax;
-      }
+// gx += v (gx sized to v when empty): the resizes' adjoints accumulate.
+static void add_into(Vec& gx, const Vec& v) {
+  gx.resize(v.size(), 0.0);
+  for (size_t i = 0; i < v.size(); ++i) gx[i] += v[i];
 }
 
 // The MLP's hidden activations and its pre-ReLU output z; forward and backward share it.
@@ -699,10 +654,10 @@ void ba_forward(const BAProblem& p, const BAOptions& o, Vec& D_hat, Vec& T_hat, 
     lv.fs = p.fs[l];
     lv.K.resize(9 * p.B);
     for (int b = 0; b < p.B; ++b) ba_level_intrinsics(&p.K[9 * b], p.W, p.H, lv.W, lv.H, &lv.K[9 * b]);
-    t.down[l] = ba_area_down(p.D, p.B, p.H, p.W, lv.H, lv.W);
+    t.down[l] = avgpool_forward(p.B, p.H, p.W, lv.H, lv.W, p.D);
     Vec d = t.down[l];
     if (l != L - 1) {
-      Vec up = ba_bilinear_up(delta, p.B, ph, pw, lv.H, lv.W);
+      Vec up = resample_forward(true, p.B, ph, pw, lv.H, lv.W, delta);
       for (size_t i = 0; i < d.size(); ++i) d[i] += up[i];
     }
     Vec d_out, T_out;
@@ -713,7 +668,7 @@ void ba_forward(const BAProblem& p, const BAOptions& o, Vec& D_hat, Vec& T_hat, 
     ph = lv.H;
     pw = lv.W;
   }
-  Vec up = ba_bilinear_up(delta, p.B, ph, pw, p.H, p.W);
+  Vec up = resample_forward(true, p.B, ph, pw, p.H, p.W, delta);
   D_hat = p.D;
   for (size_t i = 0; i < D_hat.size(); ++i) D_hat[i] += up[i];
   T_hat = T;
@@ -729,15 +684,14 @@ void ba_backward(const BAProblem& p, const BATrace& t, const BAOptions& o, const
   for (size_t i = 0; i < gD_hat.size(); ++i) g.D[i] += gD_hat[i];
   g.T0.resize(gT_hat.size(), 0.0);
   // g_delta after level 1 (finest) = up^T(gD_hat).
-  Vec gdelta;
-  ba_bilinear_up_adjoint(gD_hat, p.B, t.lv[0].H, t.lv[0].W, p.H, p.W, gdelta);
+  Vec gdelta = resample_backward(true, p.B, t.lv[0].H, t.lv[0].W, p.H, p.W, gD_hat);
   Vec gT = gT_hat;
   for (int l = 0; l < L; ++l) {
     const BALevel& lv = t.lv[l];
     // delta = d_out - down_l(D): D gets -down^T(g_delta).
     Vec neg(gdelta.size());
     for (size_t i = 0; i < gdelta.size(); ++i) neg[i] = -gdelta[i];
-    ba_area_down_adjoint(neg, p.B, p.H, p.W, lv.H, lv.W, g.D);
+    add_into(g.D, avgpool_backward(p.B, p.H, p.W, lv.H, lv.W, neg));
     BALevelGrads lg;
     ba_level_backward(lv, p.mlp[l], t.tr[l], o, gdelta, gT, lg);
     g.ft[l] = lg.ft;
@@ -745,10 +699,9 @@ void ba_backward(const BAProblem& p, const BATrace& t, const BAOptions& o, const
     g.mlp[l] = lg.mlp;
     gT = lg.T;
     // d_start = down_l(D) + up(delta_{l+1}).
-    ba_area_down_adjoint(lg.d, p.B, p.H, p.W, lv.H, lv.W, g.D);
+    add_into(g.D, avgpool_backward(p.B, p.H, p.W, lv.H, lv.W, lg.d));
     if (l + 1 < L) {
-      gdelta.clear();
-      ba_bilinear_up_adjoint(lg.d, p.B, t.lv[l + 1].H, t.lv[l + 1].W, lv.H, lv.W, gdelta);
+      gdelta = resample_backward(true, p.B, t.lv[l + 1].H, t.lv[l + 1].W, lv.H, lv.W, lg.d);
     }
   }
   for (size_t i = 0; i < gT.size(); ++i) g.T0[i] += gT[i];

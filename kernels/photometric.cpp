@@ -179,7 +179,7 @@ void photometric_loss_from_maps(Recorder& rec, const Tensor& target, int64_t S_,
     std::vector<Arg> b = combine_inputs(st, opts, S, stride, e0, k);
     const int64_t g0 = e0 / 256, gk = ceil_div(k, 256);
     b.push_back(vkdba::out(st.partials.view(g0 * 2 * slots, {gk, 2 * slots})));
-    rec.dispatch("loss_combine", b, p, {uint32_t(gk), 1, 1},
+    rec.dispatch("photometric_combine", b, p, {uint32_t(gk), 1, 1},
                  {uint32_t(S), opts.reduce == SourceReduce::Sum ? 0u : 1u, opts.automask ? 1u : 0u,
                   opts.use_valid_mask ? 1u : 0u},
                  {double(k) * S * 4, double(k) * S * 12, shape_text(st.reproj.shape)});
@@ -218,7 +218,7 @@ void photometric_loss_map_gradients(Recorder& rec, const Tensor& target, int64_t
     std::vector<Arg> b = combine_inputs(st, opts, size_t(S), stride, e0, k);
     b.push_back(in(st.sums));
     for (int64_t s = 0; s < 4; ++s) b.push_back(out(gmap.view(std::min(s, S - 1) * stride + e0, {k})));
-    rec.dispatch("loss_combine_bwd", b, p, {ceil_div(k, 256), 1, 1},
+    rec.dispatch("photometric_combine_bwd", b, p, {ceil_div(k, 256), 1, 1},
                  {uint32_t(S), opts.reduce == SourceReduce::Sum ? 0u : 1u, opts.automask ? 1u : 0u,
                   opts.use_valid_mask ? 1u : 0u},
                  {double(k) * S * 4, double(k) * S * 16, shape_text(st.reproj.shape)});

@@ -59,8 +59,8 @@ void smoothness_forward(Recorder& rec, const Tensor& disp, const Tensor& img, fl
     // Rows of the per-image sums (copied when a part's rows do not start aligned).
     const Tensor ms = write_slice(rec, st.msum, b0, nb), part = write_slice(rec, st.partials, b0 * p.G2, nb * p.G2);
     const double n = double(nb) * p.h * p.w;
-    rec.dispatch("smooth_stats", {texel(d), texel(im), vkdba::out(ms)}, p, {p.G1, nb, 1}, {}, {n, 4 * n, label});
-    rec.dispatch("smooth", {texel(d), texel(im), in(ms), vkdba::out(part)}, p, {p.G2, nb, 1}, {uint32_t(order)},
+    rec.dispatch("smoothness_stats", {texel(d), texel(im), vkdba::out(ms)}, p, {p.G1, nb, 1}, {}, {n, 4 * n, label});
+    rec.dispatch("smoothness", {texel(d), texel(im), in(ms), vkdba::out(part)}, p, {p.G2, nb, 1}, {uint32_t(order)},
                  {n * (12.0 + 8 * p.C), n * (8.0 + 8 * p.C), label});
     put_slice(rec, ms, st.msum, b0, nb);
     put_slice(rec, part, st.partials, b0 * p.G2, nb * p.G2);
@@ -85,9 +85,9 @@ void smoothness_backward(Recorder& rec, const Tensor& disp, const Tensor& img, f
     const Tensor d = batch_slice(disp, b0, nb), im = batch_slice(img, b0, nb), gd = batch_slice(gdisp, b0, nb);
     const Tensor ms = read_slice(rec, st.msum, b0, nb), pt = write_slice(rec, part, b0, nb);
     const double n = double(nb) * p.h * p.w;
-    rec.dispatch("smooth_bwd1", {texel(d), texel(im), in(ms), vkdba::out(pt)}, p, {p.G1, nb, 1}, {uint32_t(order)},
+    rec.dispatch("smoothness_bwd1", {texel(d), texel(im), in(ms), vkdba::out(pt)}, p, {p.G1, nb, 1}, {uint32_t(order)},
                  {n * (30.0 + 16 * p.C), n * (20.0 + 16 * p.C), label});
-    rec.dispatch("smooth_bwd2", {texel(d), texel(im), in(ms), in(pt), inout(gd)}, p, {p.G2, nb, 1},
+    rec.dispatch("smoothness_bwd2", {texel(d), texel(im), in(ms), in(pt), inout(gd)}, p, {p.G2, nb, 1},
                  {uint32_t(order)}, {n * (30.0 + 16 * p.C), n * (28.0 + 16 * p.C), label});
   }
 }
