@@ -64,6 +64,10 @@ vkdba_folder_library(vkdba_cli DIRS host/cli DEPS vkdba_model)
 add_library(vkdba_all INTERFACE)
 target_link_libraries(vkdba_all INTERFACE vkdba_cli vkdba_model vkdba_kernels vkdba_runtime vkdba_data vkdba_eval vkdba_common)
 
+# Only the shared libraries a program uses (OpenCV's modules pull in hundreds of others): the
+# programs that read no images then run on a machine without OpenCV (tools/gpu_check.sh).
+add_link_options(-Wl,--as-needed)
+
 # tools/<name>.cpp -> executable <name>
 file(GLOB TOOL_SRCS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tools/*.cpp)
 foreach(src ${TOOL_SRCS})
@@ -102,6 +106,16 @@ foreach(t test_runtime test_basic)
   if(TARGET ${t})
     add_test(NAME ${t}_staging COMMAND ${t})
     set_tests_properties(${t}_staging PROPERTIES ENVIRONMENT "VKDBA_FORCE_STAGING=1")
+  endif()
+endforeach()
+
+# The GPU variants (shared-memory tiled convolution) forced on any device, through every conv
+# shape family and the whole model's gradient checks against PyTorch and finite differences.
+foreach(t test_conv2d test_model)
+  if(TARGET ${t})
+    add_test(NAME ${t}_gpu_kernels COMMAND ${t})
+    set_tests_properties(${t}_gpu_kernels PROPERTIES
+      ENVIRONMENT "VKDBA_TEST_DATA=${CMAKE_SOURCE_DIR}/tests/data;VKDBA_KERNELS=gpu")
   endif()
 endforeach()
 

@@ -28,7 +28,7 @@ uint64_t shared_bytes(const TiledTiles& t) { return 4ull * t.bk * ((t.bm + 1) + 
 TiledTiles pick_tiles(const DeviceInfo& d, uint64_t M, uint64_t NP) {
   TiledTiles t{64, 64, 16, 4, 4};
   if (g_force_tiled == 2) t = {128, 128, 16, 8, 8};
-  else if (M <= 4) t = {4, 256, 16, 1, 4};  // the disparity heads: 4 x 256, 16.5 KiB
+  else if (M <= 4) t = {4, 256, 16, 1, 4};  // the disparity heads: 4 x 256, 16.4 KiB
   else if (M <= 16) t.bm = 16, t.tm = 1;
   else if (M <= 32) t.bm = 32, t.tm = 2;
   else if (M >= 128 && uint64_t(ceil_div(M, 128)) * ceil_div(NP, 128) >= 256) t = {128, 128, 16, 8, 8};
@@ -48,7 +48,8 @@ uint32_t pick_splits(const DeviceInfo& d, const TiledTiles& t, uint64_t groups, 
   const uint64_t steps = (KD + t.bk - 1) / t.bk;
   if (forced > 0) return uint32_t(std::clamp<uint64_t>(uint64_t(forced), 1, steps));
   if (d.is_cpu || groups >= 512) return 1;
-  return uint32_t(std::clamp<uint64_t>(ceil_div(512, groups), 1, std::min<uint64_t>(64, steps / 8)));
+  const uint64_t most = std::max<uint64_t>(1, std::min<uint64_t>(64, steps / 8));
+  return uint32_t(std::clamp<uint64_t>(ceil_div(512, groups), 1, most));
 }
 
 struct Geo {

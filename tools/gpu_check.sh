@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The device check: the test suite, the kernel benchmarks, a 50-step paper-preset training run
-# with BA and the PyTorch peer's step without BA, on one GPU, in about 8 minutes.
+# The device check: the test suite, the kernel benchmarks, 50 training steps of the paper preset
+# with BA (and 20 without) and the PyTorch peer's step without BA, on one GPU, in about 8 minutes.
 #
 #   tools/gpu_check.sh --prepare [--quick]   on the build machine: build what the check runs and
 #                                            bundle it (stripped programs, the shared libraries
@@ -9,12 +9,16 @@
 #   tools/gpu_check.sh [--quick] [--out DIR] on the GPU machine, from the repository root, with
 #                                            gpu-carry/ beside the sources (or an up-to-date build/)
 #
+# The bundle leaves out the programs that read or write image files (OpenCV's image codecs pull
+# in some 200 MB of libraries): `vkdba` itself and the data and evaluation tests, which run on
+# the CPU anyway. The training steps are bench_step's: the whole step of `vkdba train` on random
+# frames (forward, backward, gradient norm, Adam), one submit and wait per step.
 # The GPU machine needs the GPU vendor's Vulkan driver; the loader comes in the bundle. The
 # driver's ICD manifest is looked for in the usual folders (VK_DRIVER_FILES, if set, wins).
 # $VKDBA_DEVICE picks the device (default here: NVIDIA; --quick leaves it unset: the default
 # device, lavapipe on a CPU machine, small sizes, a few tests, to check the script itself).
 # Results: DIR (default $OUT, else gpu-results): summary.txt and gpu-check.tar.gz (every log,
-# the per-kernel profiles and the training run's Chrome trace).
+# the per-kernel profiles and the training step's Chrome trace).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
@@ -30,7 +34,7 @@ while [ $# -gt 0 ]; do
   shift
 done
 
-tools="vkdba bench_runtime bench_conv bench_ba bench_loss"
+tools="bench_runtime bench_conv bench_ba bench_loss bench_step"
 # The tests that open a device (the cpu-only ones add nothing on a GPU). --quick: two of them.
 gpu_tests() {
   if [ "$quick" = 1 ]; then echo "test_runtime test_conv2d"; return; fi
@@ -46,15 +50,19 @@ if [ "$prepare" = 1 ]; then
   cmake --build build -j"$(nproc)" --target $tools $(gpu_tests)
   stage=$(mktemp -d)
   mkdir -p "$stage/bin" "$stage/lib"
-  for b in $tools $(gpu_tests); do strip -o "$stage/bin/$b" "build/$b"; done
+  for b in $tools $(gpu_tests); do
+    if readelf -d "build/$b" | grep -qE 'libopencv_(imgcodecs|videoio)'; then echo "$b" >> "$stage/left-out.txt"; continue; fi
+    strip -o "$stage/bin/$b" "build/$b"
+  done
+  [ -f "$stage/left-out.txt" ] && echo "left out (image files): $(tr '\n' ' ' < "$stage/left-out.txt")"
   # Shared libraries beyond glibc and the GCC runtime (which any x86-64 Linux has, newer):
-  # the Vulkan loader, OpenCV and what they pull in.
+  # the Vulkan loader, OpenCV's core and image processing and what they pull in.
   for b in "$stage"/bin/*; do ldd "$b"; done | awk '$3 ~ /^\// {print $3}' | sort -u |
     grep -vE '/(ld-linux[^/]*|libc|libm|libdl|librt|libpthread|libstdc\+\+|libgcc_s)\.so' |
     while read -r l; do cp -L "$l" "$stage/lib/"; done
   [ -e "$stage/lib/libvulkan.so.1" ] || { echo "gpu_check.sh: no libvulkan.so.1 among the programs' libraries" >&2; exit 1; }
   mkdir -p gpu-carry
-  tar -C "$stage" -cJf gpu-carry/vkdba-gpu.tar.xz bin lib
+  tar -C "$stage" -cJf gpu-carry/vkdba-gpu.tar.xz bin lib $([ -f "$stage/left-out.txt" ] && echo left-out.txt)
   rm -rf "$stage"
   echo "gpu-carry/vkdba-gpu.tar.xz: $(du -h gpu-carry/vkdba-gpu.tar.xz | cut -f1) ($(tar -tJf gpu-carry/vkdba-gpu.tar.xz | grep -c '^lib/.') libraries)"
   exit 0
@@ -85,6 +93,11 @@ run() {
 if [ -f gpu-carry/vkdba-gpu.tar.xz ]; then
   tar -C "$work" -xJf gpu-carry/vkdba-gpu.tar.xz
   bin="$work/bin"
+  # A library this machine has (by its soname) is taken from here; the carried copies fill the gaps.
+  for l in "$work"/lib/*; do
+    if ldconfig -p 2>/dev/null | grep -q "^[[:space:]]*$(basename "$l") "; then rm -f "$l"; fi
+  done
+  say "carried libraries used: $(cd "$work/lib" && ls | tr '\n' ' ')"
   export LD_LIBRARY_PATH="$work/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 else
   bin="$root/build"
@@ -110,13 +123,6 @@ if ! run device 60 "$bin/bench_runtime" --reps 3 --mib 64; then
 fi
 grep -E '^vkdba: device|dispatch|GB/s' "$work/device.txt" | head -8 | tee -a "$summary"
 
-# The paper-size dataset renders on the CPU while the GPU runs the benchmarks.
-data="$work/data" preset=paper steps=50
-if [ "$quick" = 1 ]; then preset=tiny steps=4; fi
-train_args=(--preset "$preset" --data "$data" --checkpoint-every 0 --picture-every 0 --val-every 0 --no-progress)
-("$bin/vkdba" train "${train_args[@]}" --run "$work/run-gen" --steps 1 --ba off > "$work/dataset.txt" 2>&1) &
-gen_pid=$!
-
 say "== benchmarks"
 if [ "$quick" = 1 ]; then
   run bench_conv 300 "$bin/bench_conv" --size 64x192 --batch 1 --reps 1 --filter layer4 --profile
@@ -130,31 +136,34 @@ else
   run bench_ba 45 "$bin/bench_ba"
   run bench_loss 45 "$bin/bench_loss" --size 192x640 --batch 4 --reps 7 --profile
 fi
-grep -hiE 'total|weighted|GFLOP/s|ms' "$work"/bench_conv.txt "$work"/bench_conv_cpu_kernels.txt 2>/dev/null | grep -iE 'total|weighted' | head -8 | tee -a "$summary"
-grep -hiE 'total|forward|backward|layer' "$work"/bench_ba.txt 2>/dev/null | head -8 | tee -a "$summary"
-grep -hiE 'total|median' "$work"/bench_loss.txt 2>/dev/null | head -6 | tee -a "$summary"
+for b in bench_conv bench_conv_cpu_kernels; do say "$b: $(grep -h 'total fwd+bwd' "$work/$b.txt" 2>/dev/null)"; done
+grep -h '^BA layer\|^state kept' "$work/bench_ba.txt" 2>/dev/null | tee -a "$summary"
+grep -h '^loss' "$work/bench_loss.txt" 2>/dev/null | tee -a "$summary"
 
-say "== training: $preset preset, $steps steps with BA (the default, with the depth prior), step 10 profiled (bracket)"
-wait "$gen_pid"; say "-- dataset: rc $?, $(du -sh "$data" 2>/dev/null | cut -f1)"
-VKDBA_PROFILE_MODE=bracket run train 150 "$bin/vkdba" train "${train_args[@]}" --run "$work/run" --steps "$steps" \
-  --profile-step $((steps < 10 ? steps : 10))
-step_time() { python3 "$root/tools/step_time.py" "$1" 2>&1 | tee -a "$summary"; }
-[ -f "$work/run/log.jsonl" ] && step_time "$work/run"
-if [ "$quick" = 0 ]; then
-  run train_noba 90 "$bin/vkdba" train "${train_args[@]}" --run "$work/run-noba" --steps 20 --ba off
-  [ -f "$work/run-noba/log.jsonl" ] && step_time "$work/run-noba"
-fi
+preset=paper steps=50 steps_noba=20
+[ "$quick" = 1 ] && preset=tiny steps=4 steps_noba=3
+say "== training step: $preset preset, $steps steps with BA (the default, with the depth prior), $steps_noba without"
+export VKDBA_PROFILE_MODE=bracket  # step 10's profile: timestamps without serialising the step
+run step_ba 150 "$bin/bench_step" --preset "$preset" --ba prior --steps "$steps" --profile-step $((steps < 10 ? steps : 10)) \
+  --trace "$work/step_ba_trace.json"
+run step_noba 90 "$bin/bench_step" --preset "$preset" --ba off --steps "$steps_noba" --profile-step $((steps_noba < 10 ? steps_noba : 10))
+unset VKDBA_PROFILE_MODE
+grep -h '^vkdba step\|^peak' "$work/step_ba.txt" "$work/step_noba.txt" | tee -a "$summary"
 
 say "== PyTorch peer (no BA)"
+py=python3
+python3 -c 'import torch' 2> /dev/null || py=/usr/bin/python3  # Debian's, where python3-torch is
 if [ "$quick" = 1 ]; then
-  run torch 300 python3 tools/bench_step_torch.py --preset cpu --batch 1 --steps 1
+  run torch 300 "$py" tools/bench_step_torch.py --preset cpu --batch 1 --steps 1
 else
-  run torch 90 python3 tools/bench_step_torch.py --preset paper --batch 4 --steps 10 --device cuda
+  "$py" -c 'import torch; print("PyTorch", torch.__version__, "CUDA", torch.version.cuda)' 2>&1 | tee -a "$summary"
+  run torch 90 "$py" tools/bench_step_torch.py --preset paper --batch 4 --steps 10 --device cuda
 fi
 tail -n 2 "$work/torch.txt" | tee -a "$summary"
 
 say "== tests (validation layer where installed)"
-tests=$(gpu_tests)
+tests=$(for t in $(gpu_tests); do [ -x "$bin/$t" ] && echo "$t"; done)
+[ -f "$work/left-out.txt" ] && say "not in the bundle (they read image files): $(tr '\n' ' ' < "$work/left-out.txt")"
 tlimit=$(left)
 [ "$quick" = 0 ] && [ "$tlimit" -gt 200 ] && tlimit=200
 if [ "$tlimit" -gt 10 ]; then
@@ -171,6 +180,6 @@ fi
 
 say "== $(( $(date +%s) - t_start )) s in all"
 # Logs, profiles and traces; not the programs, the dataset or checkpoints.
-(cd "$work" && find . -type f -size -8M ! -path './data/*' ! -path './bin/*' ! -path './lib/*' \
-  ! -path './pipeline-cache/*' | tar -czf "$out/gpu-check.tar.gz" -T -)
+(cd "$work" && find . -type f -size -8M ! -path './bin/*' ! -path './lib/*' ! -path './pipeline-cache/*' |
+  tar -czf "$out/gpu-check.tar.gz" -T -)
 rm -rf "$work"
