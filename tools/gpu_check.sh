@@ -94,8 +94,9 @@ if [ -f gpu-carry/vkdba-gpu.tar.xz ]; then
   tar -C "$work" -xJf gpu-carry/vkdba-gpu.tar.xz
   bin="$work/bin"
   # A library this machine has (by its soname) is taken from here; the carried copies fill the gaps.
+  have=$(ldconfig -p 2> /dev/null)
   for l in "$work"/lib/*; do
-    if ldconfig -p 2>/dev/null | grep -q "^[[:space:]]*$(basename "$l") "; then rm -f "$l"; fi
+    if grep -q "^[[:space:]]*$(basename "$l") " <<< "$have"; then rm -f "$l"; fi
   done
   say "carried libraries used: $(cd "$work/lib" && ls | tr '\n' ' ')"
   export LD_LIBRARY_PATH="$work/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
@@ -138,7 +139,7 @@ else
 fi
 for b in bench_conv bench_conv_cpu_kernels; do say "$b: $(grep -h 'total fwd+bwd' "$work/$b.txt" 2>/dev/null)"; done
 grep -h '^BA layer\|^state kept' "$work/bench_ba.txt" 2>/dev/null | tee -a "$summary"
-grep -h '^loss' "$work/bench_loss.txt" 2>/dev/null | tee -a "$summary"
+grep -h '^loss fwd+bwd' "$work/bench_loss.txt" 2>/dev/null | tee -a "$summary"
 
 preset=paper steps=50 steps_noba=20
 [ "$quick" = 1 ] && preset=tiny steps=4 steps_noba=3
