@@ -215,6 +215,10 @@ void BALevelOp::backward(Recorder& rec, const Tensor& gd_out, const Tensor& gT_o
   Tensor ent = make_tensor(dev_, {B, S, N, 4}, "ba.ent");
   const int64_t per = static_cast<int64_t>(S) * C * N;
   const auto chunks = batch_chunks(dev_, opts, B, per * 16);
+  // The accumulators start at zero in the recording itself (see BALayer::backward).
+  rec.fill_zero(gd0);
+  rec.fill_zero(gfg);
+  rec.fill_zero(cnt);
   copy(rec, gd_out, gd[0]);
   copy(rec, gT_out, gT[0]);
   int cur = 0;
@@ -359,8 +363,15 @@ void BALayer::backward(Recorder& rec, const Tensor& gD_hat, const Tensor& gT_hat
   expect_numel("grad_D_hat", gD_hat, D_.numel(), shape_text(D_.shape));
   expect_numel("grad_D", g_D, D_.numel(), shape_text(D_.shape));
   axpby(rec, 1.0f, gD_hat, 1.0f, g_D, g_D);
+  // Gradients accumulated into start at zero in the recording itself, not only as fresh
+  // allocations: a replayed step (Recorder::replay) reuses them.
+  auto zeroed = [&](const Shape& shape, const std::string& name) {
+    Tensor t = make_tensor(dev_, shape, name);
+    rec.fill_zero(t);
+    return t;
+  };
   // g_delta after the finest level = up^T(gD_hat).
-  Tensor gdelta = make_tensor(dev_, out_[0].shape, "ba.gdelta");
+  Tensor gdelta = zeroed(out_[0].shape, "ba.gdelta");
   resample_backward(rec, Resample::Bilinear, gD_hat, gdelta);
   Tensor gT = make_tensor(dev_, {B_, S_, 4, 4}, "ba.gT");
   copy(rec, gT_hat, gT);
@@ -370,14 +381,14 @@ void BALayer::backward(Recorder& rec, const Tensor& gD_hat, const Tensor& gT_hat
     Tensor neg = make_tensor(dev_, gdelta.shape, "ba.neg");
     scale_shift(rec, gdelta, -1.0f, 0.0f, neg);
     resample_backward(rec, Resample::Area, neg, g_D);
-    Tensor gstart = make_tensor(dev_, gdelta.shape, "ba.gstart");
-    Tensor gTin = make_tensor(dev_, {B_, S_, 4, 4}, "ba.gTin");
+    Tensor gstart = zeroed(gdelta.shape, "ba.gstart");
+    Tensor gTin = zeroed({B_, S_, 4, 4}, "ba.gTin");
     lv.backward(rec, gdelta, gT, g_ft[l], g_fs[l], gstart, gTin, g_mlp[l]);
     gT = gTin;
     // start = down_l(D) + up(delta_{l+1}).
     resample_backward(rec, Resample::Area, gstart, g_D);
     if (l + 1 < L) {
-      gdelta = make_tensor(dev_, out_[l + 1].shape, "ba.gdelta");
+      gdelta = zeroed(out_[l + 1].shape, "ba.gdelta");
       resample_backward(rec, Resample::Bilinear, gstart, gdelta);
     }
   }

@@ -133,9 +133,6 @@ TEST_F(Conv2d, SplitKMatchesReference) {
   ops::conv2d_force_split_k(0);
 }
 
-// The shared-memory tiled implicit GEMM (the GPU variant, by default only on GPUs), forced:
-// every shape family above; its split reduction (forced, as the GPU heuristic splits the small
-// grids) with counts that leave a short last part; and the 128 x 128 tiles on the same shapes.
 // The kernels one forward and backward of `c` dispatches, from the profiler's events.
 static std::set<std::string> kernels_run(Device& dev, const Case& c) {
   Tensor x = make_tensor(dev, {c.N, c.C, c.H, c.W}, "x"), w = make_tensor(dev, {c.K, c.C, c.k, c.k}, "w");
@@ -155,6 +152,9 @@ static std::set<std::string> kernels_run(Device& dev, const Case& c) {
   return names;
 }
 
+// The shared-memory tiled implicit GEMM (the GPU variant, by default only on GPUs), forced:
+// every shape family above; its split reduction (forced, as the GPU heuristic splits the small
+// grids) with counts that leave a short last part; and the 128 x 128 tiles on the same shapes.
 TEST_F(Conv2d, TiledMatchesReference) {
   if (!dev.info().timestamps) GTEST_SKIP() << "no timestamps to list the kernels with";
   // By default a CPU device takes the register-tiled kernels; forced, only the tiled ones run.
@@ -166,7 +166,7 @@ TEST_F(Conv2d, TiledMatchesReference) {
   EXPECT_EQ(kernels_run(dev, kCases[0]), tiled);
   for (const Case& c : kCases) check_vulkan(dev, c);
   const Case wide[] = {{1, 5, 9, 30, 70, 3, 1, 1, false, true}, {2, 3, 11, 13, 33, 3, 2, 1, true, false}};
-  for (const Case& c : wide) check_vulkan(dev, c);  // 64-row tiles, a partial second one
+  for (const Case& c : wide) check_vulkan(dev, c);  // 70 and 33 rows: 64-row tiles, the last part filled
   for (int splits : {2, 3}) {
     SCOPED_TRACE("splits " + std::to_string(splits));
     ops::conv2d_force_split_k(splits);

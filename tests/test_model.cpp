@@ -7,11 +7,13 @@
 #include <array>
 #include <cmath>
 #include <functional>
+#include <memory>
 
 #include "host/graph/graph.h"
 #include "host/model/model.h"
 #include "host/model/networks.h"
 #include "host/model/nodes.h"
+#include "kernels/adam.h"
 #include "kernels/ba_ref.h"
 #include "kernels/basic.h"
 #include "kernels/photometric_ref.h"
@@ -299,6 +301,49 @@ TEST_F(ModelTest, TrainingStepGradientsBothDepthsWithBA) {
 
 // stop_gradient: the value passes forward unchanged, and nothing flows back through it. Two
 // smoothness terms read x, one through the node: x's gradient is the other term's alone.
+// The step's forward and backward recorded once and replayed on each new batch gives the same
+// losses and parameters, bit for bit, as recording it every step (Adam recorded each step in
+// both, as its step count is a push constant). With BA, so the layer's iterations are replayed.
+TEST_F(ModelTest, ReplayedStepsMatchReRecordedSteps) {
+  ModelConfig cfg = preset_config("tiny");
+  cfg.ba = BAMode::Prior;
+  auto train = [&](bool replay) {
+    ParamStore ps;
+    TrainModel m(dev, ps, cfg);
+    const int64_t n = ps.trainable_elems();
+    std::unique_ptr<Recorder> kept;
+    std::vector<float> losses;
+    for (int step = 1; step <= 3; ++step) {
+      StepInputs in = tiny_inputs(cfg);
+      for (auto& v : in.frames) v += 0.05f * step;  // a new batch each step
+      for (auto& v : in.target) v = std::clamp(v + 0.02f * step, 0.0f, 1.0f);
+      m.upload(in);
+      if (replay && kept) {
+        kept->replay();
+      } else {
+        RecorderOptions o;
+        o.replayable = replay;
+        auto rec = std::make_unique<Recorder>(dev, o);
+        m.executor().record(*rec);
+        rec->run();
+        if (replay) kept = std::move(rec);
+      }
+      losses.push_back(m.executor().tensor(m.terms.back().second).download()[0]);
+      Recorder rec(dev);
+      ops::AdamParams ap;
+      ap.lr = 1e-3;
+      ops::adam_step(rec, ps.values().view(0, {n}), ps.grads().view(0, {n}), ps.adam_m().view(0, {n}),
+                     ps.adam_v().view(0, {n}), step, ap);
+      rec.run();
+    }
+    return std::make_pair(losses, ps.values().download());
+  };
+  const auto recorded = train(false), replayed = train(true);
+  EXPECT_NE(recorded.first[0], recorded.first[2]);  // the batches and the parameters changed
+  EXPECT_EQ(replayed.first, recorded.first);
+  EXPECT_TRUE(replayed.second == recorded.second) << "the parameters after 3 steps differ";
+}
+
 TEST_F(ModelTest, StopGradientPassesValuesButNoGradient) {
   const int B = 2, H = 12, W = 16;
   std::vector<float> xv(B * H * W);

@@ -106,6 +106,37 @@ TEST_F(Runtime, SplitSubmitsKeepOrder) {
   for (float v : x.download()) ASSERT_EQ(v, 50.0f);
 }
 
+// A replayable recording, split over several submits, runs again on new contents of its
+// tensors; it takes no more commands once run, and a plain recording cannot be replayed.
+TEST_F(Runtime, ReplayedRecordingRunsOnNewContents) {
+  RecorderOptions o;
+  o.max_dispatches_per_submit = 3;
+  o.replayable = true;
+  Tensor a = make_tensor(dev, {1000}, "a"), b = make_tensor(dev, {1000}, "b"), c = make_tensor(dev, {1000}, "c");
+  Tensor s = make_tensor(dev, {1}, "s");
+  b.upload(std::vector<float>(1000, 2.0f));
+  Recorder rec(dev, o);
+  for (int i = 0; i < 4; ++i) ops::axpby(rec, 1, a, 1, b, c);  // c = a + b, four times: two submits
+  ops::axpby(rec, 3, c, 0, b, c);                              // c = 3 (a + b)
+  ops::reduce(rec, c, s, ops::ReduceOp::Sum);
+  a.upload(std::vector<float>(1000, 1.0f));
+  rec.run();
+  EXPECT_EQ(s.download()[0], 9000.0f);
+  const size_t submits = rec.submits();
+  EXPECT_GE(submits, 2u);
+  for (float v : {5.0f, -2.0f}) {
+    a.upload(std::vector<float>(1000, v));
+    rec.replay();
+    EXPECT_EQ(s.download()[0], 3000.0f * (v + 2.0f));
+  }
+  EXPECT_EQ(rec.submits(), 3 * submits);
+  EXPECT_THROW(ops::fill(rec, a, 0), Error);
+  Recorder plain(dev);
+  ops::fill(plain, a, 0);
+  plain.run();
+  EXPECT_THROW(plain.replay(), Error);
+}
+
 TEST_F(Runtime, ProfilerTraceHasOneEventPerDispatch) {
   if (!dev.info().timestamps) GTEST_SKIP() << "no timestamps on this queue";
   bool prof = dev.profiling();

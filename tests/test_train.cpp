@@ -157,6 +157,31 @@ TEST_F(TrainTest, ResumeContinuesExactly) {
   }
 }
 
+// The step recorded once and replayed (--replay-step on) trains as recording it every step:
+// the same losses in the log and the same parameters, with a profiled step in the middle (it
+// records anew, and the step after it records again).
+TEST_F(TrainTest, ReplayedStepsTrainAsRecordedOnes) {
+  std::vector<std::vector<float>> params;
+  std::vector<std::vector<double>> losses;
+  for (bool replay : {false, true}) {
+    const std::string run = replay ? "replay_on" : "replay_off";
+    fs::remove_all(root() / run);
+    auto c = config(run, 5);
+    c.checkpoint_every = 0;
+    c.replay_step = replay;
+    c.profile_step = 3;
+    train::Trainer t(dev, c);
+    t.run();
+    params.push_back(t.params().values().download());
+    losses.emplace_back();
+    for (auto& j : eval::read_json_lines((root() / run / "log.jsonl").string()))
+      if (j.contains("loss")) losses.back().push_back(j["loss"].get<double>());
+  }
+  EXPECT_EQ(losses[0].size(), 5u);
+  EXPECT_EQ(losses[1], losses[0]);
+  EXPECT_TRUE(params[1] == params[0]) << "the replayed run's parameters differ";
+}
+
 TEST_F(TrainTest, NonFiniteStopsNamingStepAndOp) {
   fs::remove_all(root() / "nan");
   auto c = config("nan", 6);

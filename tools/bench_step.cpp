@@ -1,13 +1,16 @@
 // Times the training step of a preset on random frames, as tools/bench_step_torch.py does for
-// its PyTorch peer: the whole graph forward and backward, the gradient norm and Adam, one
-// submit-and-wait per step like `vkdba train`, without the data loader. Needs no dataset.
+// its PyTorch peer: the whole graph forward and backward with the gradient norm, then Adam, each
+// a submit-and-wait like `vkdba train`, without the data loader. Needs no dataset.
 //   bench_step [--preset cpu|paper|tiny] [--batch N] [--ba off|on|prior] [--steps N] [--profile-step K]
-//              [--trace FILE]
+//              [--trace FILE] [--replay on|off]
+// --replay on records the forward and backward once and resubmits it every step (Adam, whose
+// step count is a push constant, is recorded each step); the profiled step is recorded anew.
 // Prints the median and minimum over steps 2..N (the first builds the pipelines) and, with
 // --profile-step, the per-kernel table of that step (the profile mode follows
 // $VKDBA_PROFILE_MODE: serial or bracket) and optionally its Chrome trace.
 #include <algorithm>
 #include <chrono>
+#include <memory>
 #include <cstdio>
 #include <random>
 #include <string>
@@ -52,7 +55,7 @@ model::StepInputs random_inputs(const model::ModelConfig& cfg, uint32_t seed) {
 }
 
 int run(int argc, char** argv) {
-  std::string preset = "cpu", ba = "prior", trace;
+  std::string preset = "cpu", ba = "prior", trace, replay = "off";
   int batch = 0, steps = 6, profile_step = 0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -64,7 +67,8 @@ int run(int argc, char** argv) {
     else if (a == "--steps") steps = std::max(2, std::stoi(v));
     else if (a == "--profile-step") profile_step = std::stoi(v);
     else if (a == "--trace") trace = v;
-    else fail("bench_step: unknown option ", a, " (--preset, --batch, --ba, --steps, --profile-step, --trace)");
+    else if (a == "--replay" && (v == "on" || v == "off")) replay = v;
+    else fail("bench_step: unknown option or value ", a, " ", v, " (--preset, --batch, --ba, --steps, --profile-step, --trace, --replay on|off)");
   }
   model::ModelConfig cfg = model::preset_config(preset);
   cfg.ba = model::parse_ba_mode(ba);
@@ -77,6 +81,7 @@ int run(int argc, char** argv) {
   Tensor norm = make_tensor(dev, {4}, "grad_norm.result");
   std::vector<double> ms;
   double loss = 0;
+  std::unique_ptr<Recorder> recorded;  // --replay on: the forward and backward, recorded once
   for (int step = 1; step <= steps; ++step) {
     const bool prof = step == profile_step;
     if (prof) {
@@ -84,10 +89,27 @@ int run(int argc, char** argv) {
       dev.set_profiling(true);
     }
     const auto t0 = std::chrono::steady_clock::now();
-    {
-      Recorder rec(dev);
+    auto record = [&](Recorder& rec) {
       m.executor().record(rec);
       ops::grad_norm(rec, params.grads().view(0, {n}), norm);
+      rec.run();
+    };
+    if (replay == "on" && !prof) {
+      if (!recorded) {
+        RecorderOptions o;
+        o.replayable = true;
+        recorded = std::make_unique<Recorder>(dev, o);
+        record(*recorded);
+      } else {
+        recorded->replay();
+      }
+    } else {
+      Recorder rec(dev);
+      record(rec);
+      recorded.reset();  // a new recording may place the step's temporaries anew: record again
+    }
+    {
+      Recorder rec(dev);
       ops::AdamParams ap;
       ops::adam_step(rec, params.values().view(0, {n}), params.grads().view(0, {n}), params.adam_m().view(0, {n}),
                      params.adam_v().view(0, {n}), step, ap);
@@ -103,8 +125,8 @@ int run(int argc, char** argv) {
   }
   std::vector<double> timed(ms.begin() + 1, ms.end());
   std::sort(timed.begin(), timed.end());
-  std::printf("vkdba step %s %dx%d batch %d, BA %s: median %.1f ms (min %.1f) over %zu steps (first %.0f ms), loss %.4f\n",
-              preset.c_str(), cfg.height, cfg.width, cfg.batch, ba.c_str(), timed[timed.size() / 2], timed.front(),
+  std::printf("vkdba step %s %dx%d batch %d, BA %s, replay %s: median %.1f ms (min %.1f) over %zu steps (first %.0f ms), loss %.4f\n",
+              preset.c_str(), cfg.height, cfg.width, cfg.batch, ba.c_str(), replay.c_str(), timed[timed.size() / 2], timed.front(),
               timed.size(), ms.front(), loss);
   std::printf("peak device memory %.1f MiB\n", dev.peak_bytes_allocated() / 1048576.0);
   return 0;

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The device check: the test suite, the kernel benchmarks, 50 training steps of the paper preset
-# with BA (and 20 without) and the PyTorch peer's step without BA, on one GPU, in about 8 minutes.
+# with BA (and 20 without, and 20 replayed) and the PyTorch peer's step without BA, on one GPU,
+# in about 8 minutes.
 #
 #   tools/gpu_check.sh --prepare [--quick]   on the build machine: build what the check runs and
 #                                            bundle it (stripped programs, the shared libraries
@@ -149,7 +150,8 @@ run step_ba 150 "$bin/bench_step" --preset "$preset" --ba prior --steps "$steps"
   --trace "$work/step_ba_trace.json"
 run step_noba 90 "$bin/bench_step" --preset "$preset" --ba off --steps "$steps_noba" --profile-step $((steps_noba < 10 ? steps_noba : 10))
 unset VKDBA_PROFILE_MODE
-grep -h '^vkdba step\|^peak' "$work/step_ba.txt" "$work/step_noba.txt" | tee -a "$summary"
+run step_ba_replay 60 "$bin/bench_step" --preset "$preset" --ba prior --steps "$steps_noba" --replay on
+grep -h '^vkdba step\|^peak' "$work/step_ba.txt" "$work/step_noba.txt" "$work/step_ba_replay.txt" | tee -a "$summary"
 
 say "== PyTorch peer (no BA)"
 py=python3

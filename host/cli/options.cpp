@@ -202,6 +202,7 @@ std::vector<Option> loss_rows() {
 std::vector<Option> command_rows() {
   using S = Settings;
   using V = Value;
+  const auto onoff = std::vector<std::string>{"off", "on"};
   return {
       {"--eval-weights", "ema|last", "eval/infer: the moving average (default when trained with --ema) or the last step's",
        one_of({"last", "ema"}), false, "", [](S& s, const V& v) { s.eval_weights = v.text; }, [](const S&) { return std::string(); }},
@@ -219,6 +220,9 @@ std::vector<Option> command_rows() {
       {"--profile-step", "N", "write a per-kernel table and Chrome trace of step N into the run folder",
        integer(1, int64_t(1) << 40), false, "", [](S& s, const V& v) { s.train.profile_step = v.integer; },
        [](const S&) { return std::string(); }},
+      {"--replay-step", "on|off", "record the step's forward and backward once and resubmit it every step",
+       one_of(onoff), false, "", [](S& s, const V& v) { s.train.replay_step = v.index == 1; },
+       [](const S& s) { return std::string(s.train.replay_step ? "on" : "off"); }},
       {"--check-ops", "", "check every op's output for NaN/Inf each step (slow; for debugging)", flag(), false, "",
        [](S& s, const V&) { s.train.check_every_op = true; }, [](const S&) { return std::string(); }},
       {"--max-images", "N", "evaluate only the first N test images", integer(1, int64_t(1) << 40), false, "",

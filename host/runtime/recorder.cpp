@@ -38,9 +38,9 @@ void Recorder::begin_chunk() {
   ai.commandBufferCount = 1;
   VK_CHECK(vkAllocateCommandBuffers(dev_.handle(), &ai, &c.cb));
   VkCommandBufferBeginInfo bi{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
-  bi.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
+  bi.flags = opts_.replayable ? 0 : VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
   VK_CHECK(vkBeginCommandBuffer(c.cb, &bi));
-  profiling_ = dev_.profiling();
+  profiling_ = dev_.profiling() && !opts_.replayable;
   serialise_ = profiling_ && dev_.profile_mode() == ProfileMode::Serial;
   if (profiling_) {
     VkQueryPoolCreateInfo qi{VK_STRUCTURE_TYPE_QUERY_POOL_CREATE_INFO};
@@ -68,6 +68,7 @@ void Recorder::submit_chunk() {
 }
 
 void Recorder::before_command(double flops) {
+  if (closed_) fail("recorder: a replayable recording takes no more commands once it has run");
   if (chunks_.empty() || chunks_.back().submitted) begin_chunk();
   else if (chunk_dispatches_ >= opts_.max_dispatches_per_submit ||
            (chunk_dispatches_ > 0 && chunk_flops_ + flops > opts_.max_flops_per_submit)) {
@@ -256,6 +257,10 @@ void Recorder::run() {
         prof.add(std::move(e));
       }
   }
+  if (opts_.replayable) {
+    closed_ = true;  // the command buffers and the buffers they use stay for replay()
+    return;
+  }
   for (auto& c : chunks_) {
     vkDestroyFence(dev_.handle(), c.fence, nullptr);
     if (c.queries) vkDestroyQueryPool(dev_.handle(), c.queries, nullptr);
@@ -265,6 +270,22 @@ void Recorder::run() {
   written_.clear();
   read_.clear();
   keep_.clear();
+}
+
+void Recorder::replay() {
+  if (!closed_) fail("recorder: replay() needs a replayable recording that has run");
+  for (auto& c : chunks_) {
+    VK_CHECK(vkResetFences(dev_.handle(), 1, &c.fence));
+    VkSubmitInfo si{VK_STRUCTURE_TYPE_SUBMIT_INFO};
+    si.commandBufferCount = 1;
+    si.pCommandBuffers = &c.cb;
+    VK_CHECK(vkQueueSubmit(dev_.queue(), 1, &si, c.fence));
+    ++total_submits_;
+  }
+  for (auto& c : chunks_) {
+    const VkResult r = vkWaitForFences(dev_.handle(), 1, &c.fence, VK_TRUE, UINT64_MAX);
+    if (r != VK_SUCCESS) vk_fail(r, "waiting for a replayed submit", __FILE__, __LINE__);
+  }
 }
 
 }  // namespace vkdba

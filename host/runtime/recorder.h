@@ -62,6 +62,10 @@ Groups groups_1d(const Device& dev, uint64_t n, uint32_t wg);
 struct RecorderOptions {
   uint32_t max_dispatches_per_submit = 1024;
   double max_flops_per_submit = 2e11;  // ~0.1 s on a small GPU; far from any watchdog
+  // Keep the command buffers after run() so replay() can submit them again: the same
+  // dispatches on the same tensors, whose contents may change in between (the next batch).
+  // Not profiled (timestamps would need their queries reset per submit).
+  bool replayable = false;
 };
 
 class Recorder {
@@ -77,8 +81,11 @@ class Recorder {
   void copy(const Tensor& src, const Tensor& dst);
   void fill_zero(const Tensor& dst);
 
-  // Submits what is recorded and waits for all of it; collects profiler events.
+  // Submits what is recorded and waits for all of it; collects profiler events. A replayable
+  // recording is closed by it: nothing more can be recorded into it.
   void run();
+  // Submits a replayable recording again, after run(), and waits for it.
+  void replay();
   size_t dispatches() const { return total_dispatches_; }
   size_t barriers() const { return total_barriers_; }
   size_t submits() const { return total_submits_; }
@@ -107,7 +114,7 @@ class Recorder {
   std::vector<std::shared_ptr<Buffer>> keep_;
   uint32_t chunk_dispatches_ = 0;
   double chunk_flops_ = 0;
-  bool profiling_ = false, serialise_ = false;
+  bool profiling_ = false, serialise_ = false, closed_ = false;
   size_t total_dispatches_ = 0, total_barriers_ = 0, total_submits_ = 0;
 };
 

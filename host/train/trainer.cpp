@@ -69,11 +69,22 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
   model_->upload(in);
   const int64_t n = params_.trainable_elems();
   const Tensor grads = params_.grads().view(0, {n});
-  {
-    Recorder rec(dev_);
+  auto record = [&](Recorder& rec) {
     ex.record(rec);
     ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
     rec.run();
+  };
+  if (cfg_.replay_step && step_recording_ && !dev_.profiling()) {
+    step_recording_->replay();
+  } else if (cfg_.replay_step && !dev_.profiling()) {
+    RecorderOptions o;
+    o.replayable = true;
+    step_recording_ = std::make_unique<Recorder>(dev_, o);
+    record(*step_recording_);
+  } else {
+    step_recording_.reset();  // another recording may place the step's temporaries anew
+    Recorder rec(dev_);
+    record(rec);
   }
   std::map<std::string, double> out;
   bool finite = true;

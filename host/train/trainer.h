@@ -55,6 +55,9 @@ struct TrainConfig {
   bool resume = false;       // continue from the run's checkpoint (an error if there is none)
   int64_t profile_step = -1; // capture a per-kernel table and a Chrome trace of this step
   bool check_every_op = false;  // debug: check every op's output for NaN/Inf (slow)
+  // Record the step's forward and backward once and resubmit it each step (the shapes never
+  // change within a run); a profiled step is recorded anew, and the next one records again.
+  bool replay_step = false;
   // Called once the run has started: after the checkpoint (resume) and the training split were
   // accepted and the log was opened. The command line saves the run's options there, so a
   // refused run leaves them as they were.
@@ -117,6 +120,7 @@ class Trainer {
   std::unique_ptr<model::TrainModel> model_;
   TrainState st_;
   Tensor norm_result_;
+  std::unique_ptr<Recorder> step_recording_;  // replay_step: the forward and backward, recorded once
   int64_t pose_begin_ = 0, pose_end_ = 0;  // the pose networks' range of the parameter arena
   int64_t good_step_ = -1;  // step of the checkpoint this run loaded or wrote last (-1: none)
 };
