@@ -163,6 +163,7 @@ TEST_F(TrainTest, ResumeContinuesExactly) {
 TEST_F(TrainTest, ReplayedStepsTrainAsRecordedOnes) {
   std::vector<std::vector<float>> params;
   std::vector<std::vector<double>> losses;
+  std::vector<int64_t> replayed;
   for (bool replay : {false, true}) {
     const std::string run = replay ? "replay_on" : "replay_off";
     fs::remove_all(root() / run);
@@ -172,11 +173,13 @@ TEST_F(TrainTest, ReplayedStepsTrainAsRecordedOnes) {
     c.profile_step = 3;
     train::Trainer t(dev, c);
     t.run();
+    replayed.push_back(t.replayed_steps());
     params.push_back(t.params().values().download());
     losses.emplace_back();
     for (auto& j : eval::read_json_lines((root() / run / "log.jsonl").string()))
       if (j.contains("loss")) losses.back().push_back(j["loss"].get<double>());
   }
+  EXPECT_EQ(replayed, (std::vector<int64_t>{0, 2}));  // steps 2 and 5: 1 records, 3 is profiled, 4 records
   EXPECT_EQ(losses[0].size(), 5u);
   EXPECT_EQ(losses[1], losses[0]);
   EXPECT_TRUE(params[1] == params[0]) << "the replayed run's parameters differ";

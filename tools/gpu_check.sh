@@ -104,6 +104,10 @@ if [ -f gpu-carry/vkdba-gpu.tar.xz ]; then
 else
   bin="$root/build"
 fi
+if [ ! -x "$bin/bench_runtime" ]; then
+  echo "gpu_check.sh: no programs in $bin: run tools/gpu_check.sh --prepare first (and carry gpu-carry/)" >&2
+  exit 1
+fi
 # The driver: its manifest where the loader would not look by itself, its libraries' folder.
 if [ -z "${VK_DRIVER_FILES:-}" ] && [ -z "${VK_ICD_FILENAMES:-}" ] && [ "$quick" = 0 ]; then
   for f in /usr/share/vulkan/icd.d/nvidia_icd.json /etc/vulkan/icd.d/nvidia_icd.json \

@@ -76,6 +76,7 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
   };
   if (cfg_.replay_step && step_recording_ && !dev_.profiling()) {
     step_recording_->replay();
+    ++replayed_steps_;
   } else if (cfg_.replay_step && !dev_.profiling()) {
     RecorderOptions o;
     o.replayable = true;

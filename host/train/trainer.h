@@ -89,6 +89,7 @@ class Trainer {
   ~Trainer();
   TrainSummary run();
   graph::ParamStore& params() { return params_; }
+  int64_t replayed_steps() const { return replayed_steps_; }  // steps run by TrainConfig::replay_step's replay
   model::TrainModel& model() { return *model_; }
   const TrainState& state() const { return st_; }
   std::string checkpoint_path() const;
@@ -121,6 +122,7 @@ class Trainer {
   TrainState st_;
   Tensor norm_result_;
   std::unique_ptr<Recorder> step_recording_;  // replay_step: the forward and backward, recorded once
+  int64_t replayed_steps_ = 0;
   int64_t pose_begin_ = 0, pose_end_ = 0;  // the pose networks' range of the parameter arena
   int64_t good_step_ = -1;  // step of the checkpoint this run loaded or wrote last (-1: none)
 };
