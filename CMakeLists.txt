@@ -83,6 +83,10 @@ set_source_files_properties(${CMAKE_SOURCE_DIR}/host/cli/export_command.cpp PROP
 add_library(vkdba_all INTERFACE)
 target_link_libraries(vkdba_all INTERFACE vkdba_cli vkdba_model vkdba_kernels vkdba_runtime vkdba_data vkdba_eval vkdba_common)
 
+# Only the shared libraries a program uses (OpenCV's modules pull in hundreds of others): the
+# programs that read no images then run on a machine without OpenCV (tools/gpu_check.sh).
+add_link_options(-Wl,--as-needed)
+
 # tools/<name>.cpp -> executable <name>
 file(GLOB TOOL_SRCS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tools/*.cpp)
 foreach(src ${TOOL_SRCS})
@@ -145,6 +149,15 @@ if(VKDBA_MPI)
   set_tests_properties(mpi_rank_failure PROPERTIES TIMEOUT 600 ENVIRONMENT
     "VKDBA_TEST_DATA=${CMAKE_SOURCE_DIR}/tests/data;LP_NUM_THREADS=1;OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
 endif()
+# The GPU variants (shared-memory tiled convolution) forced on any device, through every conv
+# shape family and the whole model's gradient checks against PyTorch and finite differences.
+foreach(t test_conv2d test_model)
+  if(TARGET ${t})
+    add_test(NAME ${t}_gpu_kernels COMMAND ${t})
+    set_tests_properties(${t}_gpu_kernels PROPERTIES
+      ENVIRONMENT "VKDBA_TEST_DATA=${CMAKE_SOURCE_DIR}/tests/data;VKDBA_KERNELS=gpu")
+  endif()
+endforeach()
 
 # A shader with an error must fail with glslang's "file:line" message (what the build prints).
 add_test(NAME shader_error_names_file_and_line

@@ -38,11 +38,11 @@ struct BALevelOp::Push {
 #undef BA_PUSH_FIELD
 };
 
-// A temporary of one call: from the caller's per-step arena when given (zeroed first when it is
-// accumulated into), else a buffer of its own (created zeroed, freed with the recorder's work).
+// A temporary of one call: from the caller's per-step arena when given, else a buffer of its own
+// (freed with the recorder's work). zero: cleared in the recording itself when it is accumulated
+// into, so that a replayed recording (Recorder::replay) starts it at zero too.
 static Tensor temp(Recorder& rec, Arena* arena, const Shape& s, const std::string& name, bool zero = false) {
-  if (!arena) return make_tensor(rec.device(), s, name);
-  Tensor t = arena->alloc(s, name);
+  Tensor t = arena ? arena->alloc(s, name) : make_tensor(rec.device(), s, name);
   if (zero) rec.fill_zero(t);
   return t;
 }

@@ -15,7 +15,7 @@ std::vector<double> photometric_map(const ImageDims& d, const std::vector<double
 void photometric_map_backward(const ImageDims& d, const std::vector<double>& pred, const std::vector<double>& target,
                               const std::vector<double>& gmap, double alpha, std::vector<double>& gpred);
 
-// The identity-loss noise of the device (shaders/loss_combine.comp): a PCG hash to [0, 1).
+// The identity-loss noise of the device (shaders/photometric_combine.comp): a PCG hash to [0, 1).
 double loss_noise01(uint32_t v);
 
 struct LossOptions {

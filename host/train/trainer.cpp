@@ -77,10 +77,24 @@ bool Trainer::forward_backward() {
   auto& ex = model_->executor();
   const Tensor grads = params_.grads().view(0, {params_.trainable_elems()});
   if (!reducer_) {
-    Recorder rec(dev_);
-    ex.record(rec);
-    ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
-    rec.run();
+    auto record = [&](Recorder& rec) {
+      ex.record(rec);
+      ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
+      rec.run();
+    };
+    if (cfg_.replay_step && step_recording_ && !dev_.profiling()) {
+      step_recording_->replay();
+      ++replayed_steps_;
+    } else if (cfg_.replay_step && !dev_.profiling()) {
+      RecorderOptions o;
+      o.replayable = true;
+      step_recording_ = std::make_unique<Recorder>(dev_, o);
+      record(*step_recording_);
+    } else {
+      step_recording_.reset();  // another recording may place the step's temporaries anew
+      Recorder rec(dev_);
+      record(rec);
+    }
     return true;
   }
   struct NonFinite {};

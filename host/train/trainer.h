@@ -63,6 +63,9 @@ struct TrainConfig {
   // Write the starting state and every step's batch into this folder (host/train/batch_dump.h),
   // so a peer implementation trains on exactly what this run did (empty: none).
   std::string dump_batches;
+  // Record the step's forward and backward once and resubmit it each step (the shapes never
+  // change within a run); a profiled step is recorded anew, and the next one records again.
+  bool replay_step = false;
   // Called once the run has started: after the checkpoint (resume) and the training split were
   // accepted and the log was opened. The command line saves the run's options there, so a
   // refused run leaves them as they were.
@@ -107,6 +110,7 @@ class Trainer {
   ~Trainer();
   TrainSummary run();
   graph::ParamStore& params() { return params_; }
+  int64_t replayed_steps() const { return replayed_steps_; }  // steps run by TrainConfig::replay_step's replay
   model::TrainModel& model() { return *model_; }
   const TrainState& state() const { return st_; }
   std::string checkpoint_path() const;
@@ -147,6 +151,8 @@ class Trainer {
   std::unique_ptr<model::TrainModel> model_;
   TrainState st_;
   Tensor norm_result_;
+  std::unique_ptr<Recorder> step_recording_;  // replay_step: the forward and backward, recorded once
+  int64_t replayed_steps_ = 0;
   int64_t pose_begin_ = 0, pose_end_ = 0;  // the pose networks' range of the parameter arena
   int64_t good_step_ = -1;  // step of the checkpoint this run loaded or wrote last (-1: none)
 };
