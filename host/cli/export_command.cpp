@@ -102,7 +102,9 @@ int export_run(const Settings& s, const ExportArgs& e) {
   if (e.format == "onnx" && fs::is_directory(e.out, ec)) fail("export: ", e.out, " is a folder; --format onnx writes a file");
   if (e.format == "monodepth2" && fs::exists(e.out, ec) && !fs::is_directory(e.out, ec))
     fail("export: ", e.out, " is a file; --format monodepth2 writes a folder of four files");
-  const fs::path parent = fs::absolute(e.out, ec).parent_path();
+  fs::path target = fs::absolute(e.out, ec);
+  if (!target.has_filename()) target = target.parent_path();  // "dir/" names dir
+  const fs::path parent = target.parent_path();
   if (!fs::is_directory(parent, ec)) fail("export: the folder of ", e.out, " (", parent.string(), ") does not exist");
 
   const std::string py = python(), tools = tools_dir();

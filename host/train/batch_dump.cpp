@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <sstream>
 
+#include "host/common/error.h"
 #include "host/common/safetensors.h"
 
 namespace vkdba::train {
