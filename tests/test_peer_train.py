@@ -8,6 +8,8 @@ peer_train): a tiny run with the BA layer off writes its starting checkpoint and
   per-pixel minimum's choice flips at a few near-tied pixels, which moves it by about 1e-3);
 - the loss of steps 2 and 3 (after Adam steps on both sides) agrees to 2e-5, their gradient
   norms to 5e-3;
+- the peer's weights, written as a run folder, give through `vkdba infer` the depth of vkdba's
+  run after the same steps (to 1e-3 relative);
 - a peer with twice the smoothness weight misses the first step's loss by far more than the
   tolerance, so the check tells such a change.
 
@@ -19,6 +21,8 @@ import subprocess
 import sys
 import tempfile
 import unittest
+
+import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "tools"))
@@ -34,6 +38,7 @@ TERMS = ["photometric_%d" % s for s in range(4)] + ["smoothness_%d" % s for s in
 class PeerTraining(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
+        peer.torch.set_num_threads(2)  # the peer's default (its float32 gradients are coarser on one thread)
         cls.tmp = tempfile.mkdtemp()
         cls.run_dir, cls.dump = os.path.join(cls.tmp, "run"), os.path.join(cls.tmp, "dump")
         p = subprocess.run([VKDBA, "train", "--preset", "tiny", "--ba", "off", "--steps", str(STEPS), "--data",
@@ -86,6 +91,28 @@ class PeerTraining(unittest.TestCase):
             v = self.log[r["step"]]
             self.assertLess(peer.rel(r["loss"], v["loss"]), 2e-5, r["step"])
             self.assertLess(peer.rel(r["grad_norm"], v["grad_norm"]), 5e-3, r["step"])
+
+    def test_peer_run_is_a_vkdba_run(self):
+        # The peer's weights after the 3 steps, as a run folder: vkdba infer reads it and gives
+        # the depth of vkdba's own run after the same steps.
+        out = os.path.join(self.tmp, "peer_run")
+        peer.save_run(self.model, self.model.optimizer, self.recs, self.model.start_meta, self.run_dir, out)
+        t, meta = vw.read_safetensors(os.path.join(out, "checkpoint.safetensors"))
+        self.assertEqual(meta["state.step"], str(STEPS))
+        data = os.path.join(self.tmp, "data")
+        image = sorted(os.path.join(r, f) for r, _, fs in os.walk(data) for f in fs if f.endswith(".png"))[0]
+        depth = {}
+        for name, run in (("peer", out), ("vkdba", self.run_dir)):
+            o = os.path.join(self.tmp, "infer_" + name)
+            p = subprocess.run([VKDBA, "infer", "--run", run, "--out", o, image, "--no-progress"], capture_output=True,
+                               text=True)
+            self.assertEqual(p.returncode, 0, p.stdout + p.stderr)
+            depth[name] = np.load(os.path.join(o, os.path.splitext(os.path.basename(image))[0] + "_depth.npy"))
+        self.assertGreater(np.log(depth["vkdba"]).std(), 1e-3)  # a map, not a constant
+        worst = float(np.max(np.abs(depth["peer"] - depth["vkdba"]) / depth["vkdba"]))
+        print("\n  vkdba infer of the peer's run against vkdba's after %d steps: %.1e relative" % (STEPS, worst),
+              file=sys.stderr)
+        self.assertLess(worst, 1e-3)
 
     def test_a_different_loss_is_told_apart(self):
         t, meta = vw.read_safetensors(os.path.join(self.dump, "start.safetensors"))

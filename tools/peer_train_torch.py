@@ -3,6 +3,7 @@
 batches and optimizer, so its loss curve can be laid over vkdba's step by step.
 
 usage: peer_train_torch.py DUMP [--run RUN] [--steps N] [--threads 2] [--double] [--json OUT]
+                           [--save-run DIR] [--explain]
 
 DUMP is the folder `vkdba train --ba off --dump-batches DUMP ...` wrote: start.safetensors (the
 checkpoint the run started from: weights, batch-norm statistics, Adam moments, step, learning
@@ -10,7 +11,8 @@ rate, and the model's configuration as metadata) and batch_NNNNNN.safetensors pe
 loader's images, augmented images and K). The peer trains on those, step by step, and with
 --run prints beside each step vkdba's own figures from RUN/log.jsonl (every loss term, the
 gradient norm) and their relative differences; at the end it compares its weights with the
-run's final checkpoint when that is the step it reached.
+run's final checkpoint when that is the step it reached. --save-run writes the peer's weights
+as a run folder that vkdba evaluates like its own.
 
 What it mirrors, each from its vkdba source:
 - networks (host/model/networks.cpp): ResNet-18-style encoders (7x7/2 stem, BN, ReLU, 3x3/2 max
@@ -403,7 +405,9 @@ def make_optimizer(model, tensors, meta, cfg, dtype):
 
 def train(folder, steps=0, dtype=torch.float32, pose_lr_scale=1.0, on_step=None, overrides=None):
     """Trains the peer on the dump's batches; -> (per-step dicts of loss terms and grad_norm,
-    the model). overrides: config entries to change (a test's deliberately different peer)."""
+    the model). overrides: config entries to change (a test's deliberately different peer).
+    The optimizer and the start's metadata are left on the model (model.optimizer,
+    model.start_meta) for save_run."""
     start, batches = read_dump(folder)
     tensors, meta = vw.read_safetensors(start)
     cfg = config_of(meta, start, pose_lr_scale)
@@ -437,12 +441,14 @@ def train(folder, steps=0, dtype=torch.float32, pose_lr_scale=1.0, on_step=None,
             g["lr"] = lr * g["scale"]
         opt.step()
         rec = {k: float(v.detach()) for k, v in terms.items()}
-        rec.update(step=int(bm["step"]), grad_norm=float(gn), lr=lr, step_ms=1000 * (time.perf_counter() - t0))
+        rec.update(step=int(bm["step"]), epoch=int(bm["epoch"]), batch_in_epoch=int(bm["batch_in_epoch"]) + 1,
+                   grad_norm=float(gn), lr=lr, step_ms=1000 * (time.perf_counter() - t0))
         if gcmp:
             rec["gradient_vs_vkdba"] = gcmp
         out.append(rec)
         if on_step:
             on_step(rec)
+    model.optimizer, model.start_meta = opt, meta
     return out, model
 
 
@@ -519,6 +525,34 @@ def compare_weights(model, run):
     return int(meta["state.step"]), worst, name
 
 
+def save_run(model, opt, recs, start_meta, src_run, out):
+    """The peer's state as a vkdba run folder: checkpoint.safetensors (weights, batch-norm
+    statistics, Adam moments, the step reached, the start's model configuration), the source
+    run's options.txt and the peer's log.jsonl, so `vkdba eval`, `infer` and `train --resume`
+    read the peer's weights as a run of their own."""
+    import shutil
+    os.makedirs(out, exist_ok=True)
+    t = {}
+    for n, v in model.state_dict().items():
+        if not n.endswith("num_batches_tracked"):
+            t[n] = v.detach().float().numpy()
+    for n, p in model.named_parameters():
+        st = opt.state[p]
+        t["optimizer.exp_avg." + n] = st["exp_avg"].float().numpy()
+        t["optimizer.exp_avg_sq." + n] = st["exp_avg_sq"].float().numpy()
+    meta = {k: v for k, v in start_meta.items() if k.startswith(("model.", "train."))}
+    last = recs[-1]
+    meta.update({"format": "vkdba-checkpoint-1", "state.step": str(last["step"]), "state.epoch": str(last["epoch"]),
+                 "state.batch_in_epoch": str(last["batch_in_epoch"]), "state.lr": repr(last["lr"]),
+                 "state.best_val": "1e+30", "state.bad_vals": "0",
+                 "state.train_seconds": repr(sum(r["step_ms"] for r in recs) / 1000)})
+    vw.write_safetensors(os.path.join(out, "checkpoint.safetensors"), t, meta)
+    shutil.copyfile(os.path.join(src_run, "options.txt"), os.path.join(out, "options.txt"))
+    with open(os.path.join(out, "log.jsonl"), "w") as f:
+        for r in recs:
+            f.write(json.dumps({k: v for k, v in r.items() if k != "gradient_vs_vkdba"}) + "\n")
+
+
 def rel(a, b):
     return abs(a - b) / max(abs(b), 1e-30)
 
@@ -532,6 +566,9 @@ def main(argv):
     ap.add_argument("--double", action="store_true", help="train the peer in float64 (vkdba trains in float32)")
     ap.add_argument("--pose-lr-scale", type=float, default=1.0, help="the run's --pose-lr-scale (not in checkpoints)")
     ap.add_argument("--json", help="write the per-step records (and vkdba's) to this file")
+    ap.add_argument("--save-run", metavar="DIR",
+                    help="write the peer's weights as a vkdba run folder (needs --run, whose options.txt it takes), "
+                         "for vkdba eval / infer")
     ap.add_argument("--explain", action="store_true",
                     help="the first step's gradient in float32 and float64, with and without the same choices at the "
                          "per-pixel minimum (why gradients agree less closely than losses)")
@@ -564,6 +601,11 @@ def main(argv):
         if g:
             print("gradient of step %d against vkdba's: ||g_peer - g_vkdba|| / ||g_vkdba|| = %.2e; worst tensor %s: %.2e"
                   % (recs[0]["step"], g["rel_diff"], g["worst_tensor"], g["worst_rel_diff"]))
+        if a.save_run:
+            if not a.run:
+                raise vw.WeightError("--save-run needs --run, the vkdba run whose options.txt the peer's run takes")
+            save_run(model, model.optimizer, recs, model.start_meta, a.run, a.save_run)
+            print("wrote the peer's run into %s (vkdba eval --run %s)" % (a.save_run, a.save_run))
         if a.run and os.path.exists(os.path.join(a.run, "checkpoint.safetensors")):
             step, worst, name = compare_weights(model, a.run)
             if step == recs[-1]["step"]:
