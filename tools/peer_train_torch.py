@@ -325,10 +325,11 @@ def step_inputs(images, images_aug, K, cfg, dtype):
             "earlier": sum(1 for f in order[1:] if f < mid)}
 
 
-def loss_terms(model, inp, cfg, noise, winners=None):
+def loss_terms(model, inp, cfg, noise, winners=None, candidates=None):
     """The forward of the training graph: {term name: scalar tensor}, "loss" their sum.
-    winners (a diagnostic): a list; each scale's per-pixel choice (which candidate of the
-    minimum won) is appended to it, or, where the list already holds that scale's, imposed."""
+    Diagnostics: winners, a list, gets each scale's per-pixel choice (which candidate of the
+    minimum won) appended, or, where it already holds that scale's, has it imposed; candidates,
+    a list, gets each scale's candidates [2S, B, H, W] (identities, then reprojections)."""
     tgt, srcs, K = inp["target"], inp["sources"], inp["K"]
     B, _, H, W = tgt.shape
     S = len(srcs)
@@ -360,6 +361,8 @@ def loss_terms(model, inp, cfg, noise, winners=None):
             m = photometric_map(w, tgt, cfg["alpha"])
             reproj.append(torch.where(valid, m, torch.full_like(m, math.inf)))
         cand = torch.cat([identity, torch.stack(reproj)], 0)
+        if candidates is not None:
+            candidates.append(cand)
         if winners is not None and len(winners) > s:
             best = torch.gather(cand, 0, winners[s].unsqueeze(0))[0]
         else:
@@ -471,7 +474,7 @@ def compare_gradients(model, bt, source):
     return {"rel_diff": math.sqrt(num / den), "worst_tensor": worst, "worst_rel_diff": per[worst], "per_tensor": per}
 
 
-def explain_first_step(folder):
+def explain_first_step(folder, margin=3e-5):
     """Why the first step's gradient agrees only to ~1e-4..1e-3 while its loss agrees to ~1e-6:
     the per-pixel minimum's gradient is discontinuous, and rounding flips its choice at pixels
     whose candidates nearly tie. Computes the first step's gradient in float32 and float64,
@@ -495,9 +498,50 @@ def explain_first_step(folder):
     g32, g64 = gradient(torch.float32, w32), gradient(torch.float64, w64)
     g64_forced = gradient(torch.float64, list(w32))
     d = lambda a, b: float((a - b).norm() / b.norm())  # noqa: E731
-    return {"flips": [int((a != b).sum()) for a, b in zip(w32, w64)], "pixels": int(w32[0].numel()),
-            "float32_vs_float64": d(g32, g64), "float32_vs_float64_same_choice": d(g32, g64_forced),
-            "float64_vs_float64_same_choice": d(g64_forced, g64)}
+    out = {"flips": [int((a != b).sum()) for a, b in zip(w32, w64)], "pixels": int(w32[0].numel()),
+           "float32_vs_float64": d(g32, g64), "float32_vs_float64_same_choice": d(g32, g64_forced)}
+    if any(k.startswith("grad.") for k in bt):
+        out.update(explain_vkdba_gradient(cfg, tensors, start, bt, margin))
+    return out
+
+
+def explain_vkdba_gradient(cfg, tensors, start, bt, margin=3e-5):
+    """vkdba's first-step gradient against the float64 peer's, and how much of the difference
+    flipped choices at near-tied pixels account for: the gradient change of each possible flip
+    (best and second-best candidates within `margin` of each other) is computed, and the flips
+    that reduce ||g_vkdba - g_peer - flips|| are taken greedily."""
+    model = Model(cfg).to(torch.float64)
+    load_weights(model, tensors, start, torch.float64)
+    model.train()
+    inp = step_inputs(*(torch.from_numpy(bt[k]) for k in ("images", "images_aug", "K")), cfg, torch.float64)
+    B, _, H, W = inp["target"].shape
+    cands = []
+    loss = loss_terms(model, inp, cfg, identity_noise(B, H, W, len(inp["sources"])), candidates=cands)["loss"]
+    params = list(model.parameters())
+    flat = lambda gs: torch.cat([(g if g is not None else torch.zeros_like(q)).flatten()  # noqa: E731
+                                 for g, q in zip(gs, params)])
+    g_peer = flat(torch.autograd.grad(loss, params, retain_graph=True))
+    g_vk = torch.cat([torch.from_numpy(bt["grad." + n].astype(np.float64)).flatten() for n, _ in model.named_parameters()])
+    scale = len(cands) * B * H * W  # each scale's mean over pixels, over the scales
+    flips = []
+    for c in cands:
+        top, idx = c.detach().sort(0)
+        for b, y, x in ((top[1] - top[0]) < margin).nonzero().tolist():
+            i, j = int(idx[0, b, y, x]), int(idx[1, b, y, x])
+            f = (c[j, b, y, x] - c[i, b, y, x]) / scale  # the loss's change if j won instead of i
+            if f.requires_grad:
+                flips.append(flat(torch.autograd.grad(f, params, retain_graph=True, allow_unused=True)))
+    rest, taken = g_vk - g_peer, []
+    while True:
+        norms = [float((rest - f).norm()) if k not in taken else math.inf for k, f in enumerate(flips)]
+        k = int(np.argmin(norms)) if flips else -1
+        if k < 0 or norms[k] > 0.999 * float(rest.norm()):
+            break
+        taken.append(k)
+        rest = rest - flips[k]
+    n = float(g_vk.norm())
+    return {"vkdba_vs_float64": float((g_vk - g_peer).norm()) / n, "near_ties": len(flips), "flips_taken": len(taken),
+            "vkdba_vs_float64_after_flips": float(rest.norm()) / n, "margin": margin}
 
 
 def vkdba_log(run):
@@ -572,6 +616,8 @@ def main(argv):
     ap.add_argument("--explain", action="store_true",
                     help="the first step's gradient in float32 and float64, with and without the same choices at the "
                          "per-pixel minimum (why gradients agree less closely than losses)")
+    ap.add_argument("--explain-margin", type=float, default=3e-5,
+                    help="--explain: the pixels whose two best candidates lie this close are the possible flips")
     a = ap.parse_args(argv[1:])
     torch.set_num_threads(a.threads)
     log = vkdba_log(a.run) if a.run else {}
@@ -588,11 +634,16 @@ def main(argv):
             rel(r["grad_norm"], v["grad_norm"]), worst, rel(r[worst], v[worst]), r["step_ms"]))
 
     if a.explain:
-        e = explain_first_step(a.dump)
+        e = explain_first_step(a.dump, a.explain_margin)
         print("first step, peer in float32 against float64: the per-pixel minimum's choice differs at %s of %d "
               "pixels (scales 0..3); the gradients differ by %.2e relative, and by %.2e with float32's choices "
               "imposed on float64" % (", ".join(map(str, e["flips"])), e["pixels"], e["float32_vs_float64"],
                                       e["float32_vs_float64_same_choice"]))
+        if "vkdba_vs_float64" in e:
+            print("vkdba's gradient against the float64 peer's: %.2e relative; %d flipped choices, of the %d pixels "
+                  "whose two best candidates lie within %.0e, account for all but %.2e" % (
+                      e["vkdba_vs_float64"], e["flips_taken"], e["near_ties"], e["margin"],
+                      e["vkdba_vs_float64_after_flips"]))
         return 0
     print("step  peer loss      vkdba loss     rel diff   peer |g|       vkdba |g|      rel diff   worst term (rel)   peer ms")
     try:
