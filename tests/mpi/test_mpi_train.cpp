@@ -17,6 +17,7 @@
 #include "host/data/gen/dataset.h"
 #include "host/eval/report.h"
 #include "host/train/distributed.h"
+#include "host/train/step_inputs.h"
 #include "host/train/trainer.h"
 #include "tests/support/testing.h"
 
@@ -157,7 +158,7 @@ TEST_F(MpiTrain, OneStepAveragesTheGradientsOfTheRanksShares) {
     ref.params().values().upload(initial);
     std::vector<std::vector<float>> halves;
     for (int r = 0; r < 2; ++r) {
-      ref.model().upload(model::make_step_inputs(slice(global, r * B, B), one.model));
+      ref.model().upload(train::make_step_inputs(slice(global, r * B, B), one.model));
       Recorder rec(dev);
       ref.model().executor().record(rec);
       rec.run();
@@ -202,7 +203,7 @@ TEST_F(MpiTrain, SyncedBatchNormStatisticsAreTheRanksMean) {
     std::vector<double> mean(stats.size(), 0.0);
     for (int r = 0; r < 2; ++r) {
       ref.params().values().upload(before);
-      ref.model().upload(model::make_step_inputs(slice(global, r * B, B), one.model));
+      ref.model().upload(train::make_step_inputs(slice(global, r * B, B), one.model));
       Recorder rec(dev);
       ref.model().executor().record_forward(rec);
       rec.run();
