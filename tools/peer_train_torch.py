@@ -444,7 +444,7 @@ def train(folder, steps=0, dtype=torch.float32, pose_lr_scale=1.0, on_step=None,
             g["lr"] = lr * g["scale"]
         opt.step()
         rec = {k: float(v.detach()) for k, v in terms.items()}
-        rec.update(step=int(bm["step"]), epoch=int(bm["epoch"]), batch_in_epoch=int(bm["batch_in_epoch"]) + 1,
+        rec.update(step=int(bm["step"]), epoch=int(bm["epoch"]), samples_in_epoch=int(bm["samples_in_epoch"]) + int(bt["images"].shape[0]),
                    grad_norm=float(gn), lr=lr, step_ms=1000 * (time.perf_counter() - t0))
         if gcmp:
             rec["gradient_vs_vkdba"] = gcmp
@@ -587,7 +587,7 @@ def save_run(model, opt, recs, start_meta, src_run, out):
     meta = {k: v for k, v in start_meta.items() if k.startswith(("model.", "train."))}
     last = recs[-1]
     meta.update({"format": "vkdba-checkpoint-1", "state.step": str(last["step"]), "state.epoch": str(last["epoch"]),
-                 "state.batch_in_epoch": str(last["batch_in_epoch"]), "state.lr": repr(last["lr"]),
+                 "state.samples_in_epoch": str(last["samples_in_epoch"]), "state.lr": repr(last["lr"]),
                  "state.best_val": "1e+30", "state.bad_vals": "0",
                  "state.train_seconds": repr(sum(r["step_ms"] for r in recs) / 1000)})
     vw.write_safetensors(os.path.join(out, "checkpoint.safetensors"), t, meta)

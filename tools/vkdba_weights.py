@@ -294,7 +294,7 @@ def write_checkpoint(path, params, metadata, seed=0, lr=2e-4):
             t["optimizer.exp_avg_sq." + k] = np.zeros_like(v)
     meta = dict(metadata)
     meta.update({"format": "vkdba-checkpoint-1", "train.seed": str(seed), "state.step": "0", "state.epoch": "0",
-                 "state.batch_in_epoch": "0", "state.lr": repr(float(lr)), "state.best_val": "1e+30",
+                 "state.samples_in_epoch": "0", "state.lr": repr(float(lr)), "state.best_val": "1e+30",
                  "state.bad_vals": "0", "state.train_seconds": "0"})
     write_safetensors(path, t, meta)
 
