@@ -22,17 +22,27 @@ static std::vector<float> normalised_input(const std::vector<const std::vector<f
   return x;
 }
 
-static std::unique_ptr<graph::Executor> forward_executor(Device& dev, Graph& g) {
+InferenceGraph::InferenceGraph(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch)
+    : dev_(dev), cfg_(cfg), batch_(batch) {
+  if (!params.allocated()) register_parameters(params, cfg);
+  graph_ = std::make_unique<Graph>(params);
+}
+
+void InferenceGraph::make_executor() {
   graph::ExecutorOptions eo;
   eo.backward = false;
-  return std::make_unique<graph::Executor>(dev, g, eo);
+  exec_ = std::make_unique<graph::Executor>(dev_, *graph_, eo);
+}
+
+void InferenceGraph::run_graph() {
+  Recorder rec(dev_);
+  exec_->record(rec);
+  rec.run();
 }
 
 DepthInference::DepthInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch, int head)
-    : dev_(dev), cfg_(cfg), batch_(batch) {
+    : InferenceGraph(dev, params, cfg, batch) {
   if (head < 0 || head >= cfg.scales) fail("depth head ", head, " does not exist: the model has heads 0 to ", cfg.scales - 1);
-  if (!params.allocated()) register_parameters(params, cfg);
-  graph_ = std::make_unique<Graph>(params);
   Layers L(*graph_, cfg.seed, false);
   in_ = graph_->input("image", {batch, 3, cfg.height, cfg.width});
   NetworkInputs ni;
@@ -42,7 +52,7 @@ DepthInference::DepthInference(Device& dev, graph::ParamStore& params, const Mod
                       : L.resize("depth_head.up", net.disps[head], ops::Resample::Bilinear, cfg.height, cfg.width);
   depth_ = disp_to_depth(*graph_, "depth_0.from_disp", d, cfg.min_depth, cfg.max_depth);
   graph_->keep(depth_);
-  exec_ = forward_executor(dev, *graph_);
+  make_executor();
 }
 
 std::vector<std::vector<float>> DepthInference::run(const std::vector<std::vector<float>>& images) {
@@ -51,9 +61,7 @@ std::vector<std::vector<float>> DepthInference::run(const std::vector<std::vecto
   std::vector<const std::vector<float>*> ims;
   for (const auto& im : images) ims.push_back(&im);
   exec_->tensor(in_).upload(normalised_input(ims, batch_, cfg_, "depth inference"));
-  Recorder rec(dev_);
-  exec_->record(rec);
-  rec.run();
+  run_graph();
   auto d = exec_->tensor(depth_).download();
   const size_t hw = static_cast<size_t>(cfg_.height) * cfg_.width;
   std::vector<std::vector<float>> out;
@@ -62,9 +70,7 @@ std::vector<std::vector<float>> DepthInference::run(const std::vector<std::vecto
 }
 
 PoseInference::PoseInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch)
-    : dev_(dev), cfg_(cfg), batch_(batch) {
-  if (!params.allocated()) register_parameters(params, cfg);
-  graph_ = std::make_unique<Graph>(params);
+    : InferenceGraph(dev, params, cfg, batch) {
   Layers L(*graph_, cfg.seed, false);
   NetworkInputs ni;
   ni.B = batch, ni.S = 1;
@@ -78,7 +84,7 @@ PoseInference::PoseInference(Device& dev, graph::ParamStore& params, const Model
   }
   pose_ = build_networks(L, cfg, ni).T;
   graph_->keep(pose_);
-  exec_ = forward_executor(dev, *graph_);
+  make_executor();
 }
 
 std::vector<std::array<float, 16>> PoseInference::run(
@@ -99,9 +105,7 @@ std::vector<std::array<float, 16>> PoseInference::run(
     while (k.size() < static_cast<size_t>(9 * batch_)) k.insert(k.end(), K.end() - 9, K.end());
     exec_->tensor(K_).upload(k);
   }
-  Recorder rec(dev_);
-  exec_->record(rec);
-  rec.run();
+  run_graph();
   auto T = exec_->tensor(pose_).download();
   std::vector<std::array<float, 16>> out(pairs.size());
   for (size_t i = 0; i < pairs.size(); ++i) std::copy(T.begin() + i * 16, T.begin() + (i + 1) * 16, out[i].begin());

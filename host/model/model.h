@@ -64,8 +64,21 @@ class TrainModel {
   TrainInputs in_;
 };
 
-// Forward-only graphs for evaluation (batch-norm in evaluation mode), sharing the parameters.
-class DepthInference {
+// What the forward-only evaluation graphs share: the graph over the trained parameters (batch
+// norm in evaluation mode), its executor, and one recorded run.
+class InferenceGraph {
+ protected:
+  InferenceGraph(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch);
+  void make_executor();  // once the graph is built
+  void run_graph();
+  Device& dev_;
+  ModelConfig cfg_;
+  int batch_;
+  std::unique_ptr<graph::Graph> graph_;
+  std::unique_ptr<graph::Executor> exec_;
+};
+
+class DepthInference : InferenceGraph {
  public:
   // head: which disparity head gives the depth (0, the finest, is the model's output; a coarser
   // one is upsampled bilinearly to the input size as in training: a diagnostic of which learns).
@@ -75,15 +88,10 @@ class DepthInference {
   std::vector<std::vector<float>> run(const std::vector<std::vector<float>>& images);
 
  private:
-  Device& dev_;
-  ModelConfig cfg_;
-  int batch_;
-  std::unique_ptr<graph::Graph> graph_;
-  std::unique_ptr<graph::Executor> exec_;
   graph::Value in_, depth_;
 };
 
-class PoseInference {
+class PoseInference : InferenceGraph {
  public:
   PoseInference(Device& dev, graph::ParamStore& params, const ModelConfig& cfg, int batch);
   // pairs of RGB [3,H,W] in [0,1] (earlier frame, later frame) -> 4x4 row-major T mapping
@@ -94,11 +102,6 @@ class PoseInference {
                                          const std::vector<float>& K = {});
 
  private:
-  Device& dev_;
-  ModelConfig cfg_;
-  int batch_;
-  std::unique_ptr<graph::Graph> graph_;
-  std::unique_ptr<graph::Executor> exec_;
   graph::Value in_, pose_, frames_, K_;
 };
 
