@@ -10,12 +10,6 @@ using namespace vkdba::testing;
 
 class BatchNorm : public VkTest {};
 
-static std::vector<double> add(const std::vector<float>& a, const std::vector<double>& b) {
-  std::vector<double> r(b.size());
-  for (size_t i = 0; i < b.size(); ++i) r[i] = a[i] + b[i];
-  return r;
-}
-
 static void run_case(Device& dev, int N, int C, int H, int W, bool training) {
   SCOPED_TRACE(std::to_string(N) + "x" + std::to_string(C) + "x" + std::to_string(H) + "x" + std::to_string(W) +
                (training ? " train" : " eval"));
@@ -44,9 +38,9 @@ static void run_case(Device& dev, int N, int C, int H, int W, bool training) {
   EXPECT_CLOSE(std::vector<float>(s.begin(), s.begin() + C), r.mean, 1e-5);
   EXPECT_CLOSE(std::vector<float>(s.begin() + C, s.end()), r.invstd, 1e-4);
   auto gr = ref::batchnorm_backward(N, C, HW, to_double(xv), to_double(gv), r.mean, r.invstd, to_double(dyv), training);
-  EXPECT_CLOSE(dx.download(), add(dx0, gr.dx), 1e-4);
-  EXPECT_CLOSE(dg.download(), add(dg0, gr.dgamma), 1e-4);
-  EXPECT_CLOSE(db.download(), add(db0, gr.dbeta), 1e-4);
+  EXPECT_CLOSE(dx.download(), accumulated(dx0, gr.dx), 1e-4);
+  EXPECT_CLOSE(dg.download(), accumulated(dg0, gr.dgamma), 1e-4);
+  EXPECT_CLOSE(db.download(), accumulated(db0, gr.dbeta), 1e-4);
 }
 
 TEST_F(BatchNorm, TrainingMatchesReference) {

@@ -1,6 +1,8 @@
 // The depth maps' pointwise ops (disparity to depth, reciprocal, per-image mean normalisation),
 // forward and accumulating backward against the double reference; the reference backward
 // against finite differences.
+#include <functional>
+
 #include "kernels/depth_map.h"
 #include "kernels/depth_map_ref.h"
 #include "tests/support/testing.h"
@@ -10,46 +12,47 @@ using namespace vkdba::testing;
 
 class DepthMapTest : public VkTest {};
 
-static std::vector<double> plus(const std::vector<float>& a, const std::vector<double>& b) {
-  std::vector<double> r(b.size());
-  for (size_t i = 0; i < b.size(); ++i) r[i] = a[i] + b[i];
-  return r;
-}
-
 // Maps of fewer and of more values than the mean's 256-wide workgroup.
 static const Shape kShapes[] = {{2, 1, 5, 7}, {3, 1, 40, 48}, {1, 1, 1, 1}};
 
-TEST_F(DepthMapTest, DispToDepthMatchesReference) {
-  const float lo = 0.1f, hi = 100.0f;
-  for (const Shape& s : kShapes) {
-    SCOPED_TRACE(shape_text(s));
-    const int64_t n = shape_numel(s);
-    auto disp = random_floats(n, 1, 0.0f, 1.0f), gdepth = random_floats(n, 2), g0 = random_floats(n, 3);
-    Tensor x = make_tensor(dev, s, "disp", disp), y = make_tensor(dev, s, "depth");
-    Tensor gy = make_tensor(dev, s, "gdepth", gdepth), gx = make_tensor(dev, s, "gdisp", g0);
-    Recorder rec(dev);
-    ops::disp_to_depth_forward(rec, x, y, lo, hi);
-    ops::disp_to_depth_backward(rec, y, gy, gx, lo, hi);
-    rec.run();
-    EXPECT_CLOSE(y.download(), ref::disp_to_depth(to_double(disp), lo, hi), 1e-6);
-    EXPECT_CLOSE(gx.download(), plus(g0, ref::disp_to_depth_backward(to_double(disp), to_double(gdepth), lo, hi)), 1e-5);
-  }
-}
+using Pointwise = std::function<void(Recorder&, const Tensor&, const Tensor&)>;
+using PointwiseBackward = std::function<void(Recorder&, const Tensor&, const Tensor&, const Tensor&)>;
+using Ref = std::function<std::vector<double>(const std::vector<double>&)>;
+using RefBackward = std::function<std::vector<double>(const std::vector<double>&, const std::vector<double>&)>;
 
-TEST_F(DepthMapTest, ReciprocalMatchesReference) {
+// A pointwise op y = f(x) on every shape, x drawn from [lo, hi]: the forward against the
+// reference, the backward (which reads y) added onto a random gradient against the reference's.
+static void check_pointwise(Device& dev, float lo, float hi, const Pointwise& fwd, const PointwiseBackward& bwd,
+                            const Ref& ref_fwd, const RefBackward& ref_bwd) {
   for (const Shape& s : kShapes) {
     SCOPED_TRACE(shape_text(s));
     const int64_t n = shape_numel(s);
-    auto xv = random_floats(n, 4, 0.2f, 5.0f), gyv = random_floats(n, 5), g0 = random_floats(n, 6);
+    auto xv = random_floats(n, 1, lo, hi), gyv = random_floats(n, 2), g0 = random_floats(n, 3);
     Tensor x = make_tensor(dev, s, "x", xv), y = make_tensor(dev, s, "y");
     Tensor gy = make_tensor(dev, s, "gy", gyv), gx = make_tensor(dev, s, "gx", g0);
     Recorder rec(dev);
-    ops::reciprocal_forward(rec, x, y);
-    ops::reciprocal_backward(rec, y, gy, gx);
+    fwd(rec, x, y);
+    bwd(rec, y, gy, gx);
     rec.run();
-    EXPECT_CLOSE(y.download(), ref::reciprocal(to_double(xv)), 1e-6);
-    EXPECT_CLOSE(gx.download(), plus(g0, ref::reciprocal_backward(to_double(xv), to_double(gyv))), 1e-5);
+    EXPECT_CLOSE(y.download(), ref_fwd(to_double(xv)), 1e-6);
+    EXPECT_CLOSE(gx.download(), accumulated(g0, ref_bwd(to_double(xv), to_double(gyv))), 1e-5);
   }
+}
+
+TEST_F(DepthMapTest, DispToDepthMatchesReference) {
+  const float lo = 0.1f, hi = 100.0f;
+  check_pointwise(
+      dev, 0.0f, 1.0f, [&](Recorder& r, const Tensor& x, const Tensor& y) { ops::disp_to_depth_forward(r, x, y, lo, hi); },
+      [&](Recorder& r, const Tensor& y, const Tensor& gy, const Tensor& gx) {
+        ops::disp_to_depth_backward(r, y, gy, gx, lo, hi);
+      },
+      [&](const std::vector<double>& x) { return ref::disp_to_depth(x, lo, hi); },
+      [&](const std::vector<double>& x, const std::vector<double>& g) { return ref::disp_to_depth_backward(x, g, lo, hi); });
+}
+
+TEST_F(DepthMapTest, ReciprocalMatchesReference) {
+  check_pointwise(dev, 0.2f, 5.0f, ops::reciprocal_forward, ops::reciprocal_backward, ref::reciprocal,
+                  ref::reciprocal_backward);
 }
 
 TEST_F(DepthMapTest, MeanNormMatchesReference) {
@@ -64,7 +67,7 @@ TEST_F(DepthMapTest, MeanNormMatchesReference) {
     ops::mean_norm_backward(rec, y, m, gy, gx);
     rec.run();
     EXPECT_CLOSE(y.download(), ref::mean_norm(to_double(xv), int(B)), 1e-5);
-    EXPECT_CLOSE(gx.download(), plus(g0, ref::mean_norm_backward(to_double(xv), to_double(gyv), int(B))), 1e-5);
+    EXPECT_CLOSE(gx.download(), accumulated(g0, ref::mean_norm_backward(to_double(xv), to_double(gyv), int(B))), 1e-5);
   }
 }
 

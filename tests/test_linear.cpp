@@ -9,12 +9,6 @@ using namespace vkdba::testing;
 
 class Linear : public VkTest {};
 
-static std::vector<double> add(const std::vector<float>& a, const std::vector<double>& b) {
-  std::vector<double> r(b.size());
-  for (size_t i = 0; i < b.size(); ++i) r[i] = a[i] + b[i];
-  return r;
-}
-
 TEST_F(Linear, MatchesReference) {
   for (bool bias : {true, false}) {
     const int B = 3, I = 77, O = 13;
@@ -31,9 +25,9 @@ TEST_F(Linear, MatchesReference) {
     rec.run();
     EXPECT_CLOSE(y.download(), ref::linear_forward(B, I, O, to_double(xv), to_double(wv), bias ? to_double(bv) : std::vector<double>{}), 1e-5);
     auto g = ref::linear_backward(B, I, O, to_double(xv), to_double(wv), to_double(dyv));
-    EXPECT_CLOSE(dx.download(), add(dx0, g.dx), 1e-5);
-    EXPECT_CLOSE(dw.download(), add(dw0, g.dw), 1e-5);
-    if (bias) EXPECT_CLOSE(db.download(), add(db0, g.db), 1e-5);
+    EXPECT_CLOSE(dx.download(), accumulated(dx0, g.dx), 1e-5);
+    EXPECT_CLOSE(dw.download(), accumulated(dw0, g.dw), 1e-5);
+    if (bias) EXPECT_CLOSE(db.download(), accumulated(db0, g.db), 1e-5);
     else EXPECT_EQ(db.download(), db0);
   }
 }

@@ -11,12 +11,6 @@ using namespace vkdba::testing;
 
 class Pool : public VkTest {};
 
-static std::vector<double> add(const std::vector<float>& a, const std::vector<double>& b) {
-  std::vector<double> r(b.size());
-  for (size_t i = 0; i < b.size(); ++i) r[i] = a[i] + b[i];
-  return r;
-}
-
 TEST_F(Pool, MaxPoolMatchesReference) {
   for (auto [H, W] : {std::pair{13, 11}, std::pair{12, 10}, std::pair{1, 2}}) {
     SCOPED_TRACE(std::to_string(H) + "x" + std::to_string(W));
@@ -37,7 +31,7 @@ TEST_F(Pool, MaxPoolMatchesReference) {
     EXPECT_CLOSE(y.download(), r.y, 1e-7);
     auto a = arg.download();
     for (size_t i = 0; i < a.size(); ++i) ASSERT_EQ(int(a[i]), r.argmax[i]) << "output " << i;
-    EXPECT_CLOSE(dx.download(), add(dx0, ref::maxpool_backward(N * C, H, W, r, to_double(dyv))), 1e-6);
+    EXPECT_CLOSE(dx.download(), accumulated(dx0, ref::maxpool_backward(N * C, H, W, r, to_double(dyv))), 1e-6);
   }
 }
 
@@ -56,7 +50,7 @@ TEST_F(Pool, AvgPoolMatchesReference) {
     ops::avgpool_backward(rec, dy, dx);
     rec.run();
     EXPECT_CLOSE(y.download(), ref::avgpool_forward(N * C, c.H, c.W, c.OH, c.OW, to_double(xv)), 1e-6);
-    EXPECT_CLOSE(dx.download(), add(dx0, ref::avgpool_backward(N * C, c.H, c.W, c.OH, c.OW, to_double(dyv))), 1e-6);
+    EXPECT_CLOSE(dx.download(), accumulated(dx0, ref::avgpool_backward(N * C, c.H, c.W, c.OH, c.OW, to_double(dyv))), 1e-6);
   }
 }
 

@@ -11,12 +11,6 @@ using namespace vkdba::testing;
 
 class ResampleTest : public VkTest {};
 
-static std::vector<double> add(const std::vector<float>& a, const std::vector<double>& b) {
-  std::vector<double> r(b.size());
-  for (size_t i = 0; i < b.size(); ++i) r[i] = a[i] + b[i];
-  return r;
-}
-
 struct Case { int H, W, OH, OW; };
 static const Case kCases[] = {{13, 11, 26, 22}, {6, 5, 13, 11}, {13, 11, 7, 6}, {13, 11, 40, 9}, {5, 4, 5, 4}, {1, 1, 3, 2}};
 
@@ -36,7 +30,7 @@ TEST_F(ResampleTest, MatchesReference) {
       ops::resample_backward(rec, mode, dy, dx);
       rec.run();
       EXPECT_CLOSE(y.download(), ref::resample_forward(bl, N * C, c.H, c.W, c.OH, c.OW, to_double(xv)), 1e-5);
-      EXPECT_CLOSE(dx.download(), add(dx0, ref::resample_backward(bl, N * C, c.H, c.W, c.OH, c.OW, to_double(dyv))), 1e-5);
+      EXPECT_CLOSE(dx.download(), accumulated(dx0, ref::resample_backward(bl, N * C, c.H, c.W, c.OH, c.OW, to_double(dyv))), 1e-5);
     }
   }
 }

@@ -45,6 +45,12 @@ std::vector<float> to_float(std::span<const double> v) {
   return o;
 }
 
+std::vector<double> accumulated(std::span<const float> a, std::span<const double> b) {
+  std::vector<double> r(b.size());
+  for (size_t i = 0; i < b.size(); ++i) r[i] = a[i] + b[i];
+  return r;
+}
+
 double scaled_error(std::span<const float> got, std::span<const double> want, double floor) {
   if (got.size() != want.size()) return INFINITY;
   double mag = floor, err = 0;

@@ -28,6 +28,8 @@ class VkTest : public ::testing::Test {
 std::vector<float> random_floats(size_t n, uint64_t seed, float lo = -1.0f, float hi = 1.0f);
 std::vector<double> to_double(std::span<const float> v);
 std::vector<float> to_float(std::span<const double> v);
+// a + b elementwise: what an accumulating backward leaves in a gradient that held a.
+std::vector<double> accumulated(std::span<const float> a, std::span<const double> b);
 
 // max |got - want| / max(max |want|, floor): the error relative to the output's magnitude.
 double scaled_error(std::span<const float> got, std::span<const double> want, double floor = 1e-6);
