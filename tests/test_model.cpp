@@ -302,8 +302,9 @@ TEST_F(ModelTest, TrainingStepGradientsBothDepthsWithBA) {
 // stop_gradient: the value passes forward unchanged, and nothing flows back through it. Two
 // smoothness terms read x, one through the node: x's gradient is the other term's alone.
 // The step's forward and backward recorded once and replayed on each new batch gives the same
-// losses and parameters, bit for bit, as recording it every step (Adam recorded each step in
-// both, as its step count is a push constant). With BA, so the layer's iterations are replayed.
+// losses and parameters over 5 steps, bit for bit, as recording it every step (Adam recorded
+// each step in both, as its step count is a push constant). With BA, whose backward once kept
+// stale sums in a replay.
 TEST_F(ModelTest, ReplayedStepsMatchReRecordedSteps) {
   ModelConfig cfg = preset_config("tiny");
   cfg.ba = BAMode::Prior;
@@ -313,7 +314,7 @@ TEST_F(ModelTest, ReplayedStepsMatchReRecordedSteps) {
     const int64_t n = ps.trainable_elems();
     std::unique_ptr<Recorder> kept;
     std::vector<float> losses;
-    for (int step = 1; step <= 3; ++step) {
+    for (int step = 1; step <= 5; ++step) {
       StepInputs in = tiny_inputs(cfg);
       for (auto& v : in.frames) v += 0.05f * step;  // a new batch each step
       for (auto& v : in.target) v = std::clamp(v + 0.02f * step, 0.0f, 1.0f);
@@ -339,9 +340,9 @@ TEST_F(ModelTest, ReplayedStepsMatchReRecordedSteps) {
     return std::make_pair(losses, ps.values().download());
   };
   const auto recorded = train(false), replayed = train(true);
-  EXPECT_NE(recorded.first[0], recorded.first[2]);  // the batches and the parameters changed
+  EXPECT_NE(recorded.first[0], recorded.first[4]);  // the batches and the parameters changed
   EXPECT_EQ(replayed.first, recorded.first);
-  EXPECT_TRUE(replayed.second == recorded.second) << "the parameters after 3 steps differ";
+  EXPECT_TRUE(replayed.second == recorded.second) << "the parameters after 5 steps differ";
 }
 
 TEST_F(ModelTest, StopGradientPassesValuesButNoGradient) {

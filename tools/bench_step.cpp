@@ -1,10 +1,11 @@
 // Times the training step of a preset on random frames, as tools/bench_step_torch.py does for
-// its PyTorch peer: the whole graph forward and backward with the gradient norm, then Adam, each
+// its PyTorch peer: the whole graph forward and backward, then the gradient norm and Adam, each
 // a submit-and-wait like `vkdba train`, without the data loader. Needs no dataset.
 //   bench_step [--preset cpu|paper|tiny] [--batch N] [--ba off|on|prior] [--steps N] [--profile-step K]
 //              [--trace FILE] [--replay on|off]
-// --replay on records the forward and backward once and resubmits it every step (Adam, whose
-// step count is a push constant, is recorded each step); the profiled step is recorded anew.
+// --replay on records the forward and backward once and resubmits it every step (the gradient
+// norm and Adam, whose step count is a push constant, are recorded each step); the profiled
+// step is recorded anew.
 // Prints the median and minimum over steps 2..N (the first builds the pipelines) and, with
 // --profile-step, the per-kernel table of that step (the profile mode follows
 // $VKDBA_PROFILE_MODE: serial or bracket) and optionally its Chrome trace.
@@ -91,7 +92,6 @@ int run(int argc, char** argv) {
     const auto t0 = std::chrono::steady_clock::now();
     auto record = [&](Recorder& rec) {
       m.executor().record(rec);
-      ops::grad_norm(rec, params.grads().view(0, {n}), norm);
       rec.run();
     };
     if (replay == "on" && !prof) {
@@ -110,6 +110,7 @@ int run(int argc, char** argv) {
     }
     {
       Recorder rec(dev);
+      ops::grad_norm(rec, params.grads().view(0, {n}), norm);
       ops::AdamParams ap;
       ops::adam_step(rec, params.values().view(0, {n}), params.grads().view(0, {n}), params.adam_m().view(0, {n}),
                      params.adam_v().view(0, {n}), step, ap);

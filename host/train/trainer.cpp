@@ -69,11 +69,6 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
   model_->upload(in);
   const int64_t n = params_.trainable_elems();
   const Tensor grads = params_.grads().view(0, {n});
-  auto record = [&](Recorder& rec) {
-    ex.record(rec);
-    ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
-    rec.run();
-  };
   if (cfg_.replay_step && step_recording_ && !dev_.profiling()) {
     step_recording_->replay();
     ++replayed_steps_;
@@ -81,11 +76,20 @@ std::map<std::string, double> Trainer::step(const model::StepInputs& in) {
     RecorderOptions o;
     o.replayable = true;
     step_recording_ = std::make_unique<Recorder>(dev_, o);
-    record(*step_recording_);
+    ex.record(*step_recording_);
+    step_recording_->run();
   } else {
     step_recording_.reset();  // another recording may place the step's temporaries anew
     Recorder rec(dev_);
-    record(rec);
+    ex.record(rec);
+    rec.run();
+  }
+  // Recorded every step, also when the step replays: with it inside the replayed recording,
+  // bench_step's BA steps drifted from the 4th step on (docs/gpu.md).
+  {
+    Recorder rec(dev_);
+    ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
+    rec.run();
   }
   std::map<std::string, double> out;
   bool finite = true;
