@@ -115,11 +115,11 @@ TEST_F(Runtime, ReplayedRecordingRunsOnNewContents) {
   Tensor a = make_tensor(dev, {1000}, "a"), b = make_tensor(dev, {1000}, "b"), c = make_tensor(dev, {1000}, "c");
   Tensor s = make_tensor(dev, {1}, "s");
   b.upload(std::vector<float>(1000, 2.0f));
+  a.upload(std::vector<float>(1000, 1.0f));  // before recording: full chunks are submitted as it goes
   Recorder rec(dev, o);
   for (int i = 0; i < 4; ++i) ops::axpby(rec, 1, a, 1, b, c);  // c = a + b, four times: two submits
   ops::axpby(rec, 3, c, 0, b, c);                              // c = 3 (a + b)
   ops::reduce(rec, c, s, ops::ReduceOp::Sum);
-  a.upload(std::vector<float>(1000, 1.0f));
   rec.run();
   EXPECT_EQ(s.download()[0], 9000.0f);
   const size_t submits = rec.submits();
