@@ -138,8 +138,10 @@ void conv2d_tiled_backward(Recorder& rec, const Tensor& x, const Tensor& w, cons
                            const Tensor& dw, const Tensor& db, const Conv2dParams& p, Arena* arena, int forced_splits) {
   const Geo g = geo(x, w, p);
   const std::string lbl = label(g);
-  if (dw.defined() && dw.shape != w.shape) fail("conv2d: weight gradient tensor ", dw.describe(), " should be ", shape_text(w.shape));
-  if (db.defined() && db.shape != Shape{g.K}) fail("conv2d: bias gradient tensor ", db.describe(), " should be [", g.K, "]");
+  if (dw.defined() && dw.shape != w.shape)
+    fail("conv2d: weight gradient tensor ", dw.describe(), " should be ", shape_text(w.shape));
+  if (db.defined() && db.shape != Shape{g.K})
+    fail("conv2d: bias gradient tensor ", db.describe(), " should be [", g.K, "]");
   if (dx.defined()) {
     // Reflection: the gradient of the padded grid, then folded onto the pixels it mirrors to.
     const int GH = g.reflect ? g.H + 2 * g.pad : g.H, GW = g.reflect ? g.W + 2 * g.pad : g.W;

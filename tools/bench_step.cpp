@@ -44,7 +44,9 @@ model::StepInputs random_inputs(const model::ModelConfig& cfg, uint32_t seed) {
     for (size_t i = 0; i < plane; ++i) dst.push_back((src[b * plane + i] - model::kImageMean) / model::kImageStd);
   };
   for (int b = 0; b < B; ++b) {
-    for (int f = 0; f <= (cfg.ba == model::BAMode::Off ? 0 : S); ++f) append_norm(in.frames, f == 0 ? in.target : in.sources[f - 1], b);
+    // The frames input holds the target alone without BA, the target and its sources with it.
+    for (int f = 0; f <= (cfg.ba == model::BAMode::Off ? 0 : S); ++f)
+      append_norm(in.frames, f == 0 ? in.target : in.sources[f - 1], b);
     for (int s = 0; s < S; ++s) {
       append_norm(in.pairs, in.target, b);
       append_norm(in.pairs, in.sources[s], b);
@@ -69,7 +71,8 @@ int run(int argc, char** argv) {
     else if (a == "--profile-step") profile_step = std::stoi(v);
     else if (a == "--trace") trace = v;
     else if (a == "--replay" && (v == "on" || v == "off")) replay = v;
-    else fail("bench_step: unknown option or value ", a, " ", v, " (--preset, --batch, --ba, --steps, --profile-step, --trace, --replay on|off)");
+    else fail("bench_step: unknown option or value ", a, " ", v,
+              " (--preset, --batch, --ba, --steps, --profile-step, --trace, --replay on|off)");
   }
   model::ModelConfig cfg = model::preset_config(preset);
   cfg.ba = model::parse_ba_mode(ba);
@@ -126,9 +129,10 @@ int run(int argc, char** argv) {
   }
   std::vector<double> timed(ms.begin() + 1, ms.end());
   std::sort(timed.begin(), timed.end());
-  std::printf("vkdba step %s %dx%d batch %d, BA %s, replay %s: median %.1f ms (min %.1f) over %zu steps (first %.0f ms), loss %.4f\n",
-              preset.c_str(), cfg.height, cfg.width, cfg.batch, ba.c_str(), replay.c_str(), timed[timed.size() / 2], timed.front(),
-              timed.size(), ms.front(), loss);
+  std::printf("vkdba step %s %dx%d batch %d, BA %s, replay %s: median %.1f ms (min %.1f) over %zu steps "
+              "(first %.0f ms), loss %.4f\n",
+              preset.c_str(), cfg.height, cfg.width, cfg.batch, ba.c_str(), replay.c_str(), timed[timed.size() / 2],
+              timed.front(), timed.size(), ms.front(), loss);
   std::printf("peak device memory %.1f MiB\n", dev.peak_bytes_allocated() / 1048576.0);
   return 0;
 }

@@ -22,7 +22,9 @@ std::string DeviceInfo::summary() const {
   std::snprintf(buf, sizeof buf, "%s (%s), driver %s, Vulkan %u.%u, subgroup %u%s%s", name.c_str(),
                 type.c_str(), driver.c_str(), VK_API_VERSION_MAJOR(api_version),
                 VK_API_VERSION_MINOR(api_version), subgroup_size, float_atomic_add ? ", float atomics" : "",
-                kernels == KernelChoice::Gpu ? ", GPU kernels forced" : kernels == KernelChoice::Cpu ? ", CPU kernels forced" : "");
+                kernels == KernelChoice::Gpu   ? ", GPU kernels forced"
+                : kernels == KernelChoice::Cpu ? ", CPU kernels forced"
+                                               : "");
   return buf;
 }
 
@@ -288,7 +290,9 @@ Device::Device(const DeviceOptions& opts) {
   profiling_ = want_profiling && info_.timestamps;
   if (opts.log)
     std::fprintf(stderr, "vkdba: device %s%s%s\n", info_.summary().c_str(), validation_ ? ", validation on" : "",
-                 profiling_ ? (profile_mode_ == ProfileMode::Bracket ? ", profiling on (bracket)" : ", profiling on (serial)") : "");
+                 !profiling_                                 ? ""
+                 : profile_mode_ == ProfileMode::Bracket ? ", profiling on (bracket)"
+                                                         : ", profiling on (serial)");
   // Last: it may start building the pipelines an earlier run of this program used.
   pipelines_ = std::make_unique<PipelineCache>(*this, opts.pipeline_cache, opts.log);
 }
