@@ -6,7 +6,7 @@ cd "$(dirname "$0")/.."
 
 pkgs=(cmake g++ make pkg-config mesa-vulkan-drivers libvulkan-dev glslang-tools spirv-tools
       vulkan-validationlayers libeigen3-dev libopencv-dev libgtest-dev nlohmann-json3-dev
-      libcli11-dev python3-numpy python3-torch python3-torchvision python3-onnx)
+      libcli11-dev python3-numpy python3-torch python3-torchvision python3-onnx xz-utils)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
