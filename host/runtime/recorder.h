@@ -79,8 +79,9 @@ class Recorder {
 
   // Submits what is recorded and waits for all of it; collects profiler events.
   void run();
-  // Submits what is recorded so far without waiting; returns a mark for wait(). Recording goes
-  // on into a new submit (the hazard state carries over, as at an automatic split).
+  // Submits what is recorded so far without waiting; returns a mark for wait(), valid until
+  // run(). Recording goes on into a new submit (the hazard state carries over, as at an
+  // automatic split).
   size_t flush();
   // Waits until the work recorded before flush() returned mark has finished.
   void wait(size_t mark);

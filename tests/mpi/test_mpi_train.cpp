@@ -1,6 +1,8 @@
 // Data-parallel training on two ranks (ctest runs this under mpirun -np 2): after one step every
 // rank holds the same parameters, and the averaged gradient is the mean of the gradients one
-// process computes on the two halves of the global batch, which the ranks' shares are; a run
+// process computes on the two halves of the global batch, which the ranks' shares are; with
+// --sync-bn-stats the running statistics are the mean of the ranks' own; a step recorded in
+// pieces (as the allreduce needs) is the same step; the buckets cover the gradient once; a run
 // checkpointed by two ranks and resumed by one continues at the next snippets of the same order
 // from the same weights.
 //
@@ -216,6 +218,46 @@ TEST_F(MpiTrain, SyncedBatchNormStatisticsAreTheRanksMean) {
     }
     EXPECT_WITHIN(worst, 0.0, 1e-5 * scale) << "the synchronised statistics are not the mean of the ranks' own";
   }
+  dist::barrier(world());
+}
+
+TEST_F(MpiTrain, AStepRecordedInPiecesIsTheSameStep) {
+  auto c = config("pieces", 1);
+  c.comm = dist::Comm::self();
+  train::Trainer t(dev, c);
+  const data::Batch b = global_batches(c, c.model.batch, 1)[0];
+  t.model().upload(model::make_step_inputs(b, c.model));
+  auto& ex = t.model().executor();
+  std::vector<float> whole, pieces;
+  {
+    Recorder rec(dev);
+    ex.record(rec);
+    rec.run();
+    whole = t.params().grads().download();
+  }
+  {
+    Recorder rec(dev);
+    const int n = ex.steps();
+    std::vector<size_t> marks;
+    // Forward, two pieces of backward, the rest.
+    const std::vector<int> cuts = {0, n / 2, n / 2 + n / 8, n - 3, n};
+    for (size_t k = 0; k + 1 < cuts.size(); ++k) {
+      ex.record_steps(rec, cuts[k], cuts[k + 1] - 1);
+      marks.push_back(rec.flush());
+    }
+    rec.wait(marks[1]);
+    EXPECT_TRUE(rec.finished(marks[1]));
+    EXPECT_TRUE(rec.finished(marks[0]));
+    rec.run();
+    pieces = t.params().grads().download();
+  }
+  double worst = 0, scale = 0;
+  for (size_t i = 0; i < whole.size(); ++i) {
+    worst = std::max(worst, static_cast<double>(std::abs(whole[i] - pieces[i])));
+    scale = std::max(scale, static_cast<double>(std::abs(whole[i])));
+  }
+  EXPECT_GT(scale, 0);
+  EXPECT_WITHIN(worst, 0.0, 1e-6 * scale) << "the pieces made another gradient";
   dist::barrier(world());
 }
 
