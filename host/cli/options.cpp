@@ -221,7 +221,7 @@ std::vector<Option> command_rows() {
        [](const S&) { return std::string(); }},
       {"--dump-batches", "DIR",
        "write the starting weights and every step's batch (images, augmented images, K) into DIR, for a peer "
-       "implementation to train on (tools/peer_train_torch.py; about 1.8 MB a step at 64x192)",
+       "implementation to train on (tools/peer_train_torch.py; 3.5 MB a step at 64x192, the first 29 MB with its gradient)",
        text(), false, "", [](S& s, const V& v) { s.train.dump_batches = v.text; }, [](const S&) { return std::string(); }},
       {"--check-ops", "", "check every op's output for NaN/Inf each step (slow; for debugging)", flag(), false, "",
        [](S& s, const V&) { s.train.check_every_op = true; }, [](const S&) { return std::string(); }},
