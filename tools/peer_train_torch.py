@@ -93,108 +93,19 @@ def config_of(meta, source, pose_lr_scale=1.0):
     return cfg
 
 
-# ---- the networks, with vkdba's parameter names ----
-
-class Block(nn.Module):
-    def __init__(self, cin, cout, stride):
-        super().__init__()
-        self.conv1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
-        self.bn1 = nn.BatchNorm2d(cout)
-        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
-        self.bn2 = nn.BatchNorm2d(cout)
-        self.downsample = None
-        if stride != 1 or cin != cout:
-            self.downsample = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, 0, bias=False), nn.BatchNorm2d(cout))
-
-    def forward(self, x):
-        y = F.relu(self.bn1(self.conv1(x)))
-        y = self.bn2(self.conv2(y))
-        return F.relu(y + (x if self.downsample is None else self.downsample(x)))
-
-
-class Encoder(nn.Module):
-    def __init__(self, cin, stem, stages):
-        super().__init__()
-        self.conv1 = nn.Conv2d(cin, stem, 7, 2, 3, bias=False)
-        self.bn1 = nn.BatchNorm2d(stem)
-        c = stem
-        for i, s in enumerate(stages):
-            setattr(self, "layer%d" % (i + 1), nn.Sequential(Block(c, s, 1 if i == 0 else 2), Block(s, s, 1)))
-            c = s
-
-    def forward(self, x):
-        f = [F.relu(self.bn1(self.conv1(x)))]
-        y = F.max_pool2d(f[0], 3, 2, 1)
-        for i in range(4):
-            y = getattr(self, "layer%d" % (i + 1))(y)
-            f.append(y)
-        return f
-
-
-class ConvBlock(nn.Module):
-    def __init__(self, cin, cout, with_bn):
-        super().__init__()
-        self.conv = nn.Conv2d(cin, cout, 3, 1, 1, padding_mode="reflect")
-        self.bn = nn.BatchNorm2d(cout) if with_bn else None
-
-    def forward(self, x):
-        y = self.conv(x)
-        return F.elu(y if self.bn is None else self.bn(y))
-
-
-class DepthDecoder(nn.Module):
-    def __init__(self, enc, dec, with_bn, residual):
-        super().__init__()
-        self.residual = residual
-        for i in range(4, -1, -1):
-            setattr(self, "upconv_%d_0" % i, ConvBlock(enc[-1] if i == 4 else dec[i + 1], dec[i], with_bn))
-            setattr(self, "upconv_%d_1" % i, ConvBlock(dec[i] + (enc[i - 1] if i > 0 else 0), dec[i], with_bn))
-        for s in range(4):
-            setattr(self, "dispconv_%d" % s, nn.Conv2d(dec[s], 1, 3, 1, 1, padding_mode="reflect"))
-
-    def forward(self, feats, H, W):
-        """-> the sigmoid disparities of scales 0..3."""
-        x, coarse, disps = feats[4], None, [None] * 4
-        for i in range(4, -1, -1):
-            x = getattr(self, "upconv_%d_0" % i)(x)
-            size = tuple(feats[i - 1].shape[2:]) if i > 0 else (H, W)
-            x = F.interpolate(x, size=size, mode="nearest")
-            if i > 0:
-                x = torch.cat([x, feats[i - 1]], 1)
-            x = getattr(self, "upconv_%d_1" % i)(x)
-            if i < 4:
-                logit = getattr(self, "dispconv_%d" % i)(x)
-                if self.residual and i < 3:
-                    logit = logit + F.interpolate(coarse, size=logit.shape[2:], mode="bilinear", align_corners=False)
-                coarse = logit
-                disps[i] = torch.sigmoid(logit)
-        return disps
-
-
-class PoseDecoder(nn.Module):
-    def __init__(self, cin, ch):
-        super().__init__()
-        self.squeeze = nn.Conv2d(cin, ch, 1)
-        self.pose_0 = nn.Conv2d(ch, ch, 3, 1, 1)
-        self.pose_1 = nn.Conv2d(ch, ch, 3, 1, 1)
-        self.pose_2 = nn.Conv2d(ch, 6, 1)
-
-    def forward(self, feat):
-        y = F.relu(self.squeeze(feat))
-        y = F.relu(self.pose_0(y))
-        y = F.relu(self.pose_1(y))
-        return self.pose_2(y).mean((2, 3))
-
+# ---- the networks (tools/vkdba_weights.py's, with vkdba's parameter names) ----
 
 class Model(nn.Module):
     def __init__(self, cfg):
         super().__init__()
+        m = vw.torch_modules()
         stem, stages = cfg["encoder"]
         pstem, pstages = cfg["pose_encoder"]
-        self.encoder = Encoder(3, stem, stages)
-        self.depth = DepthDecoder((stem,) + tuple(stages), cfg["decoder"], cfg["decoder_bn"], cfg["residual_heads"])
-        self.pose_encoder = Encoder(6, pstem, pstages)
-        self.pose = PoseDecoder(pstages[-1], cfg["pose_channels"])
+        self.encoder = m["Encoder"](3, stem, stages)
+        self.depth = m["DepthDecoder"]((stem,) + tuple(stages), cfg["decoder"], cfg["decoder_bn"], cfg["residual_heads"])
+        self.pose_encoder = m["Encoder"](6, pstem, pstages)
+        self.pose = m["PoseDecoder"](pstages[-1], cfg["pose_channels"])
+        self.sizes = vw.map_sizes(cfg["height"], cfg["width"])
 
 
 def load_weights(model, tensors, source, dtype):
@@ -333,7 +244,7 @@ def loss_terms(model, inp, cfg, noise, winners=None, candidates=None):
     tgt, srcs, K = inp["target"], inp["sources"], inp["K"]
     B, _, H, W = tgt.shape
     S = len(srcs)
-    disps = model.depth(model.encoder(inp["frames"]), H, W)
+    disps = model.depth(model.encoder(inp["frames"]), model.sizes)
     v = model.pose(model.pose_encoder(inp["pairs"])[4])
     gain = cfg["translation_scale"] / 0.01
     if gain != 1:

@@ -1,7 +1,8 @@
 """Shared by the weight tools (torch_to_safetensors, import_monodepth2, export_monodepth2,
-export_onnx): safetensors I/O, torchvision's ResNet-18 tensor list, the name maps between
-vkdba's parameters and Monodepth2's four state dicts, vkdba's checkpoint metadata, and the depth
-network in PyTorch with vkdba's parameter names (host/model/networks.cpp).
+export_onnx) and the training peer (peer_train_torch): safetensors I/O, torchvision's ResNet-18
+tensor list, the name maps between vkdba's parameters and Monodepth2's four state dicts, vkdba's
+checkpoint metadata, and the networks in PyTorch with vkdba's parameter names
+(host/model/networks.cpp).
 
 numpy only at import time; the functions that build networks import torch themselves.
 """
@@ -340,13 +341,19 @@ IMAGE_NORM = {"monodepth2": ((0.45, 0.45, 0.45), (0.225, 0.225, 0.225)),
               "imagenet": ((0.485, 0.456, 0.406), (0.229, 0.224, 0.225))}
 
 
-# ---- the depth network in PyTorch, with vkdba's parameter names ----
+# ---- the networks in PyTorch, with vkdba's parameter names ----
 
-def depth_network(cfg, all_scales=False):
-    """torch.nn.Module: image [N,3,H,W] in [0,1] -> finest sigmoid disparity [N,1,H,W], as
-    DepthInference computes it (normalisation, ResNet-18 encoder, decoder); with all_scales the
-    four heads' disparities, finest first, each at its own size ([N,1,H/2^s,W/2^s] rounded up).
-    load_state_dict takes the checkpoint's encoder.* and depth.* tensors as they are."""
+_MODULES = None
+
+
+def torch_modules():
+    """The layers of host/model/networks.cpp as torch.nn.Module classes, whose state-dict keys are
+    vkdba's parameter names: Encoder(cin, stem, stages) -> its five maps; DepthDecoder(enc, dec,
+    with_bn, residual)(feats, sizes) -> the sigmoid disparities of scales 0..3; PoseDecoder(cin,
+    ch)(feat) -> [N, 6]. Built on first use, so importing this module needs no torch."""
+    global _MODULES
+    if _MODULES is not None:
+        return _MODULES
     import torch
     import torch.nn as nn
     import torch.nn.functional as F
@@ -371,9 +378,9 @@ def depth_network(cfg, all_scales=False):
             return F.relu(y + (x if self.downsample is None else self.downsample(x)))
 
     class Encoder(nn.Module):
-        def __init__(self, stem, stages):
+        def __init__(self, cin, stem, stages):
             super().__init__()
-            self.conv1 = nn.Conv2d(3, stem, 7, 2, 3, bias=False)
+            self.conv1 = nn.Conv2d(cin, stem, 7, 2, 3, bias=False)
             self.bn1 = bn(stem)
             c = stem
             for i, s in enumerate(stages):
@@ -398,7 +405,7 @@ def depth_network(cfg, all_scales=False):
             y = self.conv(x)
             return F.elu(y if self.bn is None else self.bn(y))
 
-    class Decoder(nn.Module):
+    class DepthDecoder(nn.Module):
         def __init__(self, enc, dec, with_bn, residual):
             super().__init__()
             self.residual = residual
@@ -409,8 +416,8 @@ def depth_network(cfg, all_scales=False):
                 setattr(self, "dispconv_%d" % s, nn.Conv2d(dec[s], 1, 3, 1, 1, padding_mode="reflect"))
 
         def forward(self, feats, sizes):
-            # sizes: the map size after each upsampling (the skip's, then the input's), as plain
-            # ints so an exported graph has constant Resize sizes.
+            # sizes[i]: the map size after level i's upsampling (the skip's, level 0 the input's), as
+            # plain ints so an exported graph has constant Resize sizes.
             x, coarse, disps = feats[4], None, [None] * 4
             for i in range(4, -1, -1):
                 x = getattr(self, "upconv_%d_0" % i)(x)
@@ -423,33 +430,63 @@ def depth_network(cfg, all_scales=False):
                     if self.residual and i < 3:
                         logit = logit + F.interpolate(coarse, size=sizes[i], mode="bilinear", align_corners=False)
                     coarse = logit
-                    if all_scales or i == 0:
-                        disps[i] = torch.sigmoid(logit)
-            return tuple(disps) if all_scales else disps[0]
+                    disps[i] = torch.sigmoid(logit)
+            return disps
+
+    class PoseDecoder(nn.Module):
+        def __init__(self, cin, ch):
+            super().__init__()
+            self.squeeze = nn.Conv2d(cin, ch, 1)
+            self.pose_0 = nn.Conv2d(ch, ch, 3, 1, 1)
+            self.pose_1 = nn.Conv2d(ch, ch, 3, 1, 1)
+            self.pose_2 = nn.Conv2d(ch, 6, 1)
+
+        def forward(self, feat):
+            y = F.relu(self.squeeze(feat))
+            y = F.relu(self.pose_0(y))
+            y = F.relu(self.pose_1(y))
+            return self.pose_2(y).mean((2, 3))
+
+    _MODULES = {"Encoder": Encoder, "DepthDecoder": DepthDecoder, "PoseDecoder": PoseDecoder}
+    return _MODULES
+
+
+def map_sizes(h, w):
+    """The sizes the depth decoder upsamples to at input size h x w: level 0 the input's, level i
+    the encoder's map i-1 (7x7/2 stem, 3x3/2 max pool, stride-2 stages, all padded: halved,
+    rounded up)."""
+    sizes = [(h, w)]
+    for _ in range(4):
+        h, w = (h + 1) // 2, (w + 1) // 2
+        sizes.append((h, w))
+    return sizes
+
+
+def depth_network(cfg, all_scales=False):
+    """torch.nn.Module: image [N,3,H,W] in [0,1] -> finest sigmoid disparity [N,1,H,W], as
+    DepthInference computes it (normalisation, ResNet-18 encoder, decoder); with all_scales the
+    four heads' disparities, finest first, each at its own size ([N,1,H/2^s,W/2^s] rounded up).
+    load_state_dict takes the checkpoint's encoder.* and depth.* tensors as they are."""
+    import torch
+    import torch.nn as nn
+    m = torch_modules()
 
     class DepthNet(nn.Module):
         def __init__(self):
             super().__init__()
             stem, stages = cfg["encoder"]
-            self.encoder = Encoder(stem, stages)
-            self.depth = Decoder((stem,) + tuple(stages), cfg["decoder"], cfg["decoder_bn"], cfg["residual_heads"])
+            self.encoder = m["Encoder"](3, stem, stages)
+            self.depth = m["DepthDecoder"]((stem,) + tuple(stages), cfg["decoder"], cfg["decoder_bn"],
+                                           cfg["residual_heads"])
             mean, std = IMAGE_NORM[cfg["input_norm"]]
             self.register_buffer("mean", torch.tensor(mean).reshape(1, 3, 1, 1), persistent=False)
             self.register_buffer("std", torch.tensor(std).reshape(1, 3, 1, 1), persistent=False)
-            # Map sizes of the encoder's outputs at the configured input size.
-            h, w = cfg["height"], cfg["width"]
-            sizes = [(h, w)]
-            h, w = (h + 1) // 2, (w + 1) // 2  # 7x7/2 stem, padding 3
-            sizes.append((h, w))
-            for _ in range(4):  # max pool 3x3/2 and the three stride-2 stages
-                h, w = (h + 1) // 2, (w + 1) // 2
-                sizes.append((h, w))
-            # decoder level i upsamples to the size of feats[i-1] (i > 0) or the input (i = 0)
-            self.sizes = [sizes[0]] + sizes[1:5]
+            self.sizes = map_sizes(cfg["height"], cfg["width"])
 
         def forward(self, image):
             x = (image - self.mean) / self.std
-            return self.depth(self.encoder(x), self.sizes)
+            disps = self.depth(self.encoder(x), self.sizes)
+            return tuple(disps) if all_scales else disps[0]
 
     return DepthNet()
 
