@@ -227,7 +227,7 @@ TEST_F(MpiTrain, AStepRecordedInPiecesIsTheSameStep) {
   c.comm = dist::Comm::self();
   train::Trainer t(dev, c);
   const data::Batch b = global_batches(c, c.model.batch, 1)[0];
-  t.model().upload(model::make_step_inputs(b, c.model));
+  t.model().upload(train::make_step_inputs(b, c.model));
   auto& ex = t.model().executor();
   std::vector<float> whole, pieces;
   {
