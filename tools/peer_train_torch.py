@@ -25,7 +25,7 @@ What it mirrors, each from its vkdba source:
 - poses (se3 pose_vec): t = 0.01 v, R = Rx Ry Rz of 0.01 w;
 - depth (model.cpp): each scale's disparity upsampled bilinearly to the input size, depth =
   1 / (1/max + (1/min - 1/max) disp), divided by its per-image mean + 1e-7;
-- the photometric term (kernels/warp_ref.cpp, photometric_ref.cpp, shaders/loss_combine.comp):
+- the photometric term (kernels/warp_ref.cpp, photometric_ref.cpp, shaders/photometric_combine.comp):
   inverse warping with border clamping (no gradient where clamped), zero where Z <= 1e-3, the
   validity mask (a source whose warp leaves the image does not compete for that pixel), L1 +
   SSIM at alpha 0.85 with 3x3 reflection-padded windows, the identity maps of the unwarped
@@ -191,7 +191,7 @@ def photometric_map(pred, target, alpha):
 
 
 def identity_noise(B, H, W, S, noise=1e-5, seed=0):
-    """shaders/loss_combine.comp's noise on the identity maps: noise * hash01((i * S + s) ^ seed)
+    """shaders/photometric_combine.comp's noise on the identity maps: noise * hash01((i * S + s) ^ seed)
     for pixel i of the B*H*W and source s, in float32 as the shader computes it. -> [S, B, H, W]."""
     M = np.uint64(0xFFFFFFFF)
     i = np.arange(B * H * W, dtype=np.uint64)
