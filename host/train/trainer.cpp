@@ -77,23 +77,26 @@ bool Trainer::forward_backward() {
   auto& ex = model_->executor();
   const Tensor grads = params_.grads().view(0, {params_.trainable_elems()});
   if (!reducer_) {
-    if (cfg_.replay_step && step_recording_ && !dev_.profiling()) {
+    if (!cfg_.replay_step || dev_.profiling()) {
+      step_recording_.reset();  // another recording may place the step's temporaries anew
+      Recorder rec(dev_);
+      ex.record(rec);
+      ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
+      rec.run();
+      return true;
+    }
+    if (step_recording_) {
       step_recording_->replay();
       ++replayed_steps_;
-    } else if (cfg_.replay_step && !dev_.profiling()) {
+    } else {
       RecorderOptions o;
       o.replayable = true;
       step_recording_ = std::make_unique<Recorder>(dev_, o);
       ex.record(*step_recording_);
       step_recording_->run();
-    } else {
-      step_recording_.reset();  // another recording may place the step's temporaries anew
-      Recorder rec(dev_);
-      ex.record(rec);
-      rec.run();
     }
-    // Recorded every step, also when the step replays: with it inside the replayed recording,
-    // bench_step's BA steps drifted from the 4th step on (docs/gpu.md).
+    // Outside the replayed recording, recorded every step: with it inside, bench_step's BA steps
+    // drifted from the 4th step on (docs/gpu.md).
     Recorder rec(dev_);
     ops::grad_norm(rec, grads, norm_result_, cfg_.max_grad_norm);
     rec.run();
