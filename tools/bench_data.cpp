@@ -37,6 +37,20 @@ static double cpu_seconds() {
 }
 
 // Snippets per second of the loader over `epochs` epochs (batch 4, 3 frames, augmentation on).
+// The training loader's settings for the benchmark: batches of 4 three-frame snippets.
+static LoaderConfig bench_loader(const std::string& root, const std::string& split, int height, int width, int threads) {
+  LoaderConfig lc;
+  lc.root = root;
+  lc.split_file = split;
+  lc.height = height;
+  lc.width = width;
+  lc.batch = 4;
+  lc.snippet = 3;
+  lc.threads = threads;
+  lc.prefetch = 2;
+  return lc;
+}
+
 static void time_loader(const LoaderConfig& lc, int epochs, const char* what) {
   Loader loader(lc);
   size_t batches = 0;
@@ -78,16 +92,8 @@ static void full_size(int height, int width, int frames, int threads, int loader
       cv::imwrite(fs::path(e.path()).replace_extension(".jpg").string(), img, {cv::IMWRITE_JPEG_QUALITY, 95});
       fs::remove(e.path());
     }
-  LoaderConfig lc;
-  lc.split_file = ds.train_split;
-  lc.height = height;
-  lc.width = width;
-  lc.batch = 4;
-  lc.snippet = 3;
-  lc.threads = loader_threads;
-  lc.prefetch = 2;
+  LoaderConfig lc = bench_loader((root / "png").string(), ds.train_split, height, width, loader_threads);
   lc.filter_static = false;
-  lc.root = (root / "png").string();
   time_loader(lc, epochs, "375x1242 png");
   lc.root = (root / "jpg").string();
   time_loader(lc, epochs, "375x1242 jpg");
@@ -148,15 +154,7 @@ int main(int argc, char** argv) {
                 2 * frames / gen_s, threads * 2 * frames / gen_cpu, threads);
 
     // 3. The loader: construction (listing and static-frame filtering), then batches.
-    LoaderConfig lc;
-    lc.root = ds.root;
-    lc.split_file = ds.train_split;
-    lc.height = height;
-    lc.width = width;
-    lc.batch = 4;
-    lc.snippet = 3;
-    lc.threads = loader_threads;
-    lc.prefetch = 2;
+    const LoaderConfig lc = bench_loader(ds.root, ds.train_split, height, width, loader_threads);
     t0 = std::chrono::steady_clock::now();
     c0 = cpu_seconds();
     Loader loader(lc);
