@@ -30,6 +30,8 @@ refused "$VKDBA" "train --ba of --run $T/n" "--ba takes off, on or prior, not 'o
 refused "$VKDBA" "train --bogus 1 --run $T/n" "--bogus"
 refused "$VKDBA" "train --pretrained $T/none.safetensors --run $T/n" "--pretrained $T/none.safetensors: no such file"
 refused "$VKDBA" "train --input-norm imagenett --run $T/n" "--input-norm takes monodepth2 or imagenet, not 'imagenett'"
+refused "$VKDBA" "train --train-drives 0 --run $T/n" "--train-drives takes an integer from 1 to 1000, not '0'"
+refused "$VKDBA" "train --dataset kitti --data $T --train-drives 4 --run $T/n" "--train-drives sets the generated dataset; --dataset kitti reads one on disk"
 [ ! -e "$T/n" ] || { echo "a refused command made its run folder"; exit 1; }
 refused "$OVERFIT" "--steps -5" "--steps takes an integer from 1 to"
 refused "$OVERFIT" "--disp-heads resid" "--disp-heads takes independent or residual, not 'resid'"

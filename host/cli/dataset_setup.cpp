@@ -68,6 +68,9 @@ void check_data_options(const Settings& a) {
   }
   if (a.dataset != "generated" && a.data_seed)
     fail("--data-seed sets the generated dataset; --dataset ", a.dataset, " reads one on disk");
+  if (a.dataset != "generated" && (a.train_drives || a.drive_frames))
+    fail(a.train_drives ? "--train-drives" : "--drive-frames", " sets the generated dataset; --dataset ", a.dataset,
+         " reads one on disk");
   // The cache may not be inside the dataset: it may be read-only, and nothing is written there.
   if (a.dataset != "generated" && !a.data.empty()) {
     const fs::path data = fs::weakly_canonical(fs::absolute(a.data), ec);
@@ -85,6 +88,8 @@ data::DatasetSource dataset_source(const Settings& a, bool training, bool testin
   // The generator reuses a dataset it wrote before with the same configuration.
   data::GenerateConfig cfg = data::default_dataset_config(a.data, a.data_seed.value_or(a.train.seed), m.height, m.width);
   cfg.scene.varied = a.world == "varied";
+  if (a.train_drives) cfg.drives = a.train_drives;
+  if (a.drive_frames) cfg.frames = a.drive_frames;
   return data::override_source(data::generated_source(data::generate_or_reuse(cfg)), o);
 }
 

@@ -31,6 +31,7 @@ struct Settings {
   std::vector<std::string> inputs;  // infer's images, folders and videos
   std::string pretrained;           // a torchvision ResNet-18 to start both encoders from
   std::string world = "varied";     // the generated dataset's streets
+  int train_drives = 0, drive_frames = 0;  // the generated training drives and their frames (0: the default's)
   // Which data: the generated dataset or one on disk (host/data/source.h), and its lists.
   std::string dataset = "generated";
   std::string split, sequences;     // "": the dataset's default
