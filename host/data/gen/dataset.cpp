@@ -504,8 +504,10 @@ GenerateConfig default_dataset_config(const std::string& root, uint64_t seed, in
   c.seed = seed;
   c.height = height;
   c.width = width;
-  c.drives = 2;
-  c.frames = 100;  // each with a stop (frames the loader filters)
+  // Many short drives rather than a few long ones: each drive is a street of its own, and a
+  // network trained on 2 streets learnt those 2 (docs/results.md, "Training streets").
+  c.drives = 16;
+  c.frames = 13;
   // 100 test frames on 10 streets of their own (each drive has its own scene seed): 10 of each
   // drive's 14 frames are listed, so the test drives cost less than twice the old single drive.
   c.test_drives = 10;

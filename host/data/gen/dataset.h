@@ -60,8 +60,8 @@ GeneratedDataset generate_dataset(const GenerateConfig& cfg);
 std::string generation_marker(const GenerateConfig& cfg);
 constexpr const char* kMarkerFile = ".vkdba_generated";
 
-// The main command's small dataset, in the varied world: 2 training drives of 100 frames (each
-// with a stop), 10 test drives (0002, 0004, ..., 0020) of 14 frames with 10 test-list entries
+// The main command's small dataset, in the varied world: 16 training drives of 13 frames (too
+// short to stop), 10 test drives (0002, 0004, ..., 0020) of 14 frames with 10 test-list entries
 // each (100 test frames), odometry sequence 09 (60 frames) and one Cityscapes sequence, lidar
 // over the front 120 degrees. Reused when the marker of the same configuration is present.
 GenerateConfig default_dataset_config(const std::string& root, uint64_t seed, int height, int width);
