@@ -184,3 +184,6 @@ add_test(NAME pretrained_tools
 # vkdba's training with BA off against its PyTorch peer on the same weights and batches.
 add_test(NAME peer_train
          COMMAND ${VKDBA_DEBIAN_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/test_peer_train.py $<TARGET_FILE:vkdba>)
+# The depth network trained on the generated exact depth (the supervised ceiling), as a vkdba run.
+add_test(NAME supervised_depth
+         COMMAND ${VKDBA_DEBIAN_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/test_supervised_depth.py $<TARGET_FILE:vkdba>)
