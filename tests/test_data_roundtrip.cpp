@@ -426,7 +426,7 @@ TEST(DataGenerator, DefaultDatasetIsCached) {
   for (const auto& e : test) ++per_drive[e.folder];
   EXPECT_EQ(per_drive.size(), 10u);
   for (const auto& e : read_split(d.train_split)) EXPECT_EQ(per_drive.count(e.folder), 0u) << e.id();
-  EXPECT_EQ(d.train_drives.size(), 16u);
+  EXPECT_EQ(d.train_drives.size(), 128u);
   EXPECT_EQ(read_odometry_poses(d.odometry_root + "/poses/09.txt").size(), 60u);
   GeneratedDataset again = generate_default_dataset(base.string(), 0, 32, 96);
   EXPECT_TRUE(again.cached);

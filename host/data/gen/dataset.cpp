@@ -504,10 +504,12 @@ GenerateConfig default_dataset_config(const std::string& root, uint64_t seed, in
   c.seed = seed;
   c.height = height;
   c.width = width;
-  // Many short drives rather than a few long ones: each drive is a street of its own, and a
-  // network trained on 2 streets learnt those 2 (docs/results.md, "Training streets").
-  c.drives = 16;
-  c.frames = 13;
+  // Many short drives rather than a few long ones: each drive is a street of its own. Depth
+  // trained on exact depth generalises with the number of streets (0.246 on 16 streets of 13
+  // frames, 0.181 on 128 of 7, the same steps; docs/results.md, "The supervised ceiling"), and a
+  // network trained on 2 streets learnt those 2 ("Training streets").
+  c.drives = 128;
+  c.frames = 7;
   // 100 test frames on 10 streets of their own (each drive has its own scene seed): 10 of each
   // drive's 14 frames are listed, so the test drives cost less than twice the old single drive.
   c.test_drives = 10;
