@@ -173,10 +173,12 @@ def main(argv):
     with torch.no_grad():
         pred_test = depth(net(torch.from_numpy(test_x))[0]).numpy()
         pred_train = depth(net(torch.from_numpy(train_x[::2]))[0]).numpy()
-    mean_map = np.broadcast_to(train_g.mean(0, keepdims=True), test_g.shape)
+    # The mean depth map as vkdba_baselines makes it: depth capped at 80 m, sky counted as 80 m.
+    mean = np.where(train_g > 0, np.minimum(train_g, 80), 80).mean(0, keepdims=True)
+    mean_map = np.broadcast_to(mean, test_g.shape)
     print("test frames: abs_rel %.3f against the exact depth; the training set's mean depth map %.3f (ratio %.2f)" % (
         abs_rel(pred_test, test_g), abs_rel(mean_map, test_g), abs_rel(pred_test, test_g) / abs_rel(mean_map, test_g)))
-    mean_tr = np.broadcast_to(train_g.mean(0, keepdims=True), train_g[::2].shape)
+    mean_tr = np.broadcast_to(mean, train_g[::2].shape)
     print("every second training frame: abs_rel %.3f; the mean depth map in-sample %.3f" % (
         abs_rel(pred_train, train_g[::2]), abs_rel(mean_tr, train_g[::2])))
     if a.out:

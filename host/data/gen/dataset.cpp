@@ -506,7 +506,7 @@ GenerateConfig default_dataset_config(const std::string& root, uint64_t seed, in
   c.width = width;
   // Many short drives rather than a few long ones: each drive is a street of its own. Depth
   // trained on exact depth generalises with the number of streets (0.246 on 16 streets of 13
-  // frames, 0.181 on 128 of 7, the same steps; docs/results.md, "The supervised ceiling"), and a
+  // frames, 0.186 on 128 of 7, the same steps; docs/results.md, "The supervised ceiling"), and a
   // network trained on 2 streets learnt those 2 ("Training streets").
   c.drives = 128;
   c.frames = 7;
