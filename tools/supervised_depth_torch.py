@@ -112,6 +112,9 @@ def main(argv):
             cfg["decoder"] = tuple(int(x) for x in a.decoder.split(","))
         if a.out and (a.encoder or a.decoder):
             raise vw.WeightError("--out writes the run's own network; it does not take --encoder or --decoder")
+        if a.start and (a.encoder or a.decoder):
+            raise vw.WeightError("--start holds the run's own network; other widths (--encoder, --decoder) start "
+                                 "from PyTorch's initialisation, without --start")
         net = vw.depth_network(cfg, all_scales=True)
         lr = a.lr
         if a.start:
