@@ -81,8 +81,7 @@ class SupervisedDepth(unittest.TestCase):
         self.assertEqual(x.shape[:2], (cfg["height"], cfg["width"]))
         with torch.no_grad():
             disp = net(torch.from_numpy(x.transpose(2, 0, 1)[None].copy()))[0, 0].numpy().astype(np.float64)
-        lo, hi = cfg["min_depth"], cfg["max_depth"]
-        torch_depth = 1 / (1 / hi + (1 / lo - 1 / hi) * disp)
+        torch_depth = vw.disp_to_depth(disp, cfg)
         o = os.path.join(self.tmp, "infer")
         p = run([VKDBA, "infer", "--run", self.out, "--out", o, image, "--no-progress"])
         self.assertEqual(p.returncode, 0, p.stdout + p.stderr)

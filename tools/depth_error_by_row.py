@@ -27,6 +27,21 @@ import numpy as np
 from PIL import Image
 
 
+GARG_TOP = 0.40810811  # the Garg crop's first row, as a fraction of the height
+
+
+def scaled_errors(pred, exact):
+    """[N,H,W] predictions and exact depths -> (the predictions median-scaled per image, the mask of
+    the Garg crop's rows with exact depth in (1e-3, 80) m, |pred - exact| / exact there)."""
+    pred = np.array(pred, dtype=np.float64)
+    exact = np.asarray(exact, dtype=np.float64)
+    valid = (exact > 1e-3) & (exact < 80)
+    valid[:, :int(GARG_TOP * exact.shape[1])] = False
+    for i in range(len(pred)):
+        pred[i] *= np.median(exact[i][valid[i]]) / np.median(pred[i][valid[i]])
+    return pred, valid, np.abs(pred - exact) / np.where(valid, exact, 1.0)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dirs", nargs="+", metavar="PRED_DIR EXACT_DIR",
@@ -54,12 +69,8 @@ def main():
             G.append(g)
     P, G = np.array(P), np.array(G)
     h = G.shape[1]
-    r0 = int(0.40810811 * h)
-    valid = (G > 1e-3) & (G < 80)
-    valid[:, :r0] = False
-    for i in range(len(P)):
-        P[i] *= np.median(G[i][valid[i]]) / np.median(P[i][valid[i]])
-    err = np.abs(P - G) / np.where(valid, G, 1.0)
+    r0 = int(GARG_TOP * h)
+    P, valid, err = scaled_errors(P, G)
     print(f"{len(P)} images, abs_rel over the crop's rows {r0}-{h - 1}: {err[valid].mean():.3f}")
     for r in range(r0, h, a.band):
         m = valid[:, r:r + a.band]

@@ -253,14 +253,12 @@ def loss_terms(model, inp, cfg, noise, winners=None, candidates=None):
     e = inp["earlier"]
     if e > 0:  # pairs in time order: the poses of earlier sources map them to the target
         T = torch.cat([se3_inverse(T[:, :e]), T[:, e:]], 1)
-    lo, hi = cfg["min_depth"], cfg["max_depth"]
-    a, b = 1 / hi, 1 / lo - 1 / hi
     identity = torch.stack([photometric_map(s, tgt, cfg["alpha"]) for s in srcs]) + noise.to(tgt.dtype)
     terms = {}
     n = cfg["scales"]
     for s in range(n):
         d = disps[s] if s == 0 else F.interpolate(disps[s], (H, W), mode="bilinear", align_corners=False)
-        depth = 1 / (a + b * d)
+        depth = vw.disp_to_depth(d, cfg)
         if cfg["depth_norm"] == "depth":
             depth = depth / (depth.mean((1, 2, 3), True) + 1e-7)
         elif cfg["depth_norm"] == "disp":

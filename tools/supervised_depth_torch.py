@@ -43,6 +43,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import vkdba_weights as vw  # noqa: E402
+from depth_error_by_row import scaled_errors  # noqa: E402
 
 
 def read_frames(data, split):
@@ -70,14 +71,8 @@ def read_frames(data, split):
 
 def abs_rel(pred, gt):
     """Mean abs_rel over the Garg crop's rows and exact depth in (1e-3, 80) m, median-scaled per image."""
-    pred, gt = pred[:, 0].astype(np.float64), gt[:, 0].astype(np.float64)
-    valid = (gt > 1e-3) & (gt < 80)
-    valid[:, :int(0.40810811 * gt.shape[1])] = False
-    err = []
-    for p, g, v in zip(pred, gt, valid):
-        p = p * np.median(g[v]) / np.median(p[v])
-        err.append(np.abs(p[v] - g[v]) / g[v])
-    return float(np.concatenate(err).mean())
+    _, valid, err = scaled_errors(pred[:, 0], gt[:, 0])
+    return float(err[valid].mean())
 
 
 def main(argv):
@@ -135,10 +130,6 @@ def main(argv):
         print("supervised_depth_torch: %s's frames are %dx%d, the run's model takes %dx%d" % (
             a.data, train_x.shape[2], train_x.shape[3], H, W), file=sys.stderr)
         return 1
-    lo, hi = cfg["min_depth"], cfg["max_depth"]
-
-    def depth(disp):
-        return 1 / (1 / hi + (1 / lo - 1 / hi) * disp)
 
     per_epoch = len(train_x) // 4
     steps = min(a.steps, a.epochs * per_epoch) if a.steps else a.epochs * per_epoch
@@ -163,7 +154,7 @@ def main(argv):
             loss = 0
             for d in net(x):
                 d = F.interpolate(d, size=(H, W), mode="bilinear", align_corners=False)
-                e = (torch.log(depth(d)) - torch.log(g.clamp(min=1e-3)))[valid]
+                e = (torch.log(vw.disp_to_depth(d, cfg)) - torch.log(g.clamp(min=1e-3)))[valid]
                 loss = loss + ((e ** 2).mean() - 0.85 * e.mean() ** 2) / 4
             opt.zero_grad()
             loss.backward()
@@ -174,13 +165,14 @@ def main(argv):
                 print("step %d/%d  loss %.4f  %.0f s" % (step, steps, float(loss), time.time() - t0), flush=True)
     net.eval()
     with torch.no_grad():
-        pred_test = depth(net(torch.from_numpy(test_x))[0]).numpy()
-        pred_train = depth(net(torch.from_numpy(train_x[::2]))[0]).numpy()
+        pred_test = vw.disp_to_depth(net(torch.from_numpy(test_x))[0], cfg).numpy()
+        pred_train = vw.disp_to_depth(net(torch.from_numpy(train_x[::2]))[0], cfg).numpy()
     # The mean depth map as vkdba_baselines makes it: depth capped at 80 m, sky counted as 80 m.
     mean = np.where(train_g > 0, np.minimum(train_g, 80), 80).mean(0, keepdims=True)
     mean_map = np.broadcast_to(mean, test_g.shape)
+    net_err, mean_err = abs_rel(pred_test, test_g), abs_rel(mean_map, test_g)
     print("test frames: abs_rel %.3f against the exact depth; the training set's mean depth map %.3f (ratio %.2f)" % (
-        abs_rel(pred_test, test_g), abs_rel(mean_map, test_g), abs_rel(pred_test, test_g) / abs_rel(mean_map, test_g)))
+        net_err, mean_err, net_err / mean_err))
     mean_tr = np.broadcast_to(mean, train_g[::2].shape)
     print("every second training frame: abs_rel %.3f; the mean depth map in-sample %.3f" % (
         abs_rel(pred_train, train_g[::2]), abs_rel(mean_tr, train_g[::2])))

@@ -451,6 +451,12 @@ def torch_modules():
     return _MODULES
 
 
+def disp_to_depth(disp, cfg):
+    """A sigmoid disparity head's depth, as vkdba computes it: 1 / (1/max + (1/min - 1/max) disp)."""
+    lo, hi = cfg["min_depth"], cfg["max_depth"]
+    return 1 / (1 / hi + (1 / lo - 1 / hi) * disp)
+
+
 def map_sizes(h, w):
     """The sizes the depth decoder upsamples to at input size h x w: level 0 the input's, level i
     the encoder's map i-1 (7x7/2 stem, 3x3/2 max pool, stride-2 stages, all padded: halved,
