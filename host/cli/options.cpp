@@ -153,6 +153,11 @@ std::vector<Option> loss_rows() {
       {"--smoothness-weight", "X", "base weight of the smoothness term (Monodepth2's)", non_negative(), true,
        "model.smoothness_weight", [](S& s, const V& v) { s.train.model.smoothness_weight = f32(v.number); },
        [](const S& s) { return num(s.train.model.smoothness_weight); }},
+      {"--automask", "on|off",
+       "Monodepth2's auto-masking: a pixel the unwarped source matches better than every warped one drops out of "
+       "the photometric term",
+       one_of(onoff), true, "model.photometric", [](S& s, const V& v) { s.train.model.photometric.automask = v.index == 1; },
+       [](const S& s) { return std::string(s.train.model.photometric.automask ? "on" : "off"); }},
       {"--loss-resolution", "input|scale",
        "the photometric term of scales 1-3 at the input size from the upsampled disparity (Monodepth2's) or at "
        "each scale's own size on downsampled images (Monodepth's, SfMLearner's)",
