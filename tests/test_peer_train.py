@@ -11,7 +11,9 @@ peer_train): a tiny run with the BA layer off writes its starting checkpoint and
 - the peer's weights, written as a run folder, give through `vkdba infer` the depth of vkdba's
   run after the same steps (to 1e-3 relative);
 - a peer with twice the smoothness weight misses the first step's loss by far more than the
-  tolerance, so the check tells such a change.
+  tolerance, so the check tells such a change;
+- without auto-masking (`--automask off`) the first step's loss, terms and gradient agree as
+  well, and a peer that masks misses that loss.
 
 usage: test_peer_train.py VKDBA_BINARY   (needs python3-torch)
 """
@@ -35,18 +37,24 @@ STEPS = 3
 TERMS = ["photometric_%d" % s for s in range(4)] + ["smoothness_%d" % s for s in range(4)]
 
 
+def dumped_run(tmp, steps, *options):
+    """A tiny BA-off vkdba run of `steps` steps in tmp/run, its batches dumped into tmp/dump."""
+    run_dir, dump = os.path.join(tmp, "run"), os.path.join(tmp, "dump")
+    p = subprocess.run([VKDBA, "train", "--preset", "tiny", "--ba", "off", "--steps", str(steps), "--data",
+                        os.path.join(tmp, "data"), "--run", run_dir, "--dump-batches", dump,
+                        "--checkpoint-every", "0", "--picture-every", "0", "--val-every", "0", "--no-progress",
+                        *options], capture_output=True, text=True)
+    if p.returncode != 0:
+        raise AssertionError("vkdba train failed:\n" + p.stdout + p.stderr)
+    return run_dir, dump
+
+
 class PeerTraining(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
         peer.torch.set_num_threads(2)  # the peer's default (its float32 gradients are coarser on one thread)
         cls.tmp = tempfile.mkdtemp()
-        cls.run_dir, cls.dump = os.path.join(cls.tmp, "run"), os.path.join(cls.tmp, "dump")
-        p = subprocess.run([VKDBA, "train", "--preset", "tiny", "--ba", "off", "--steps", str(STEPS), "--data",
-                            os.path.join(cls.tmp, "data"), "--run", cls.run_dir, "--dump-batches", cls.dump,
-                            "--checkpoint-every", "0", "--picture-every", "0", "--val-every", "0", "--no-progress"],
-                           capture_output=True, text=True)
-        if p.returncode != 0:
-            raise AssertionError("vkdba train failed:\n" + p.stdout + p.stderr)
+        cls.run_dir, cls.dump = dumped_run(cls.tmp, STEPS)
         cls.log = peer.vkdba_log(cls.run_dir)
         cls.recs, cls.model = peer.train(cls.dump)
         for r in cls.recs:
@@ -118,6 +126,32 @@ class PeerTraining(unittest.TestCase):
         t, meta = vw.read_safetensors(os.path.join(self.dump, "start.safetensors"))
         w = float(meta["model.smoothness_weight"])
         recs, _ = peer.train(self.dump, steps=1, overrides={"smoothness_weight": 2 * w})
+        self.assertGreater(peer.rel(recs[0]["loss"], self.log[1]["loss"]), 1e-4)
+
+
+class PeerTrainingWithoutAutomask(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        peer.torch.set_num_threads(2)
+        cls.tmp = tempfile.mkdtemp()
+        cls.run_dir, cls.dump = dumped_run(cls.tmp, 1, "--automask", "off")
+        cls.log = peer.vkdba_log(cls.run_dir)
+        cls.recs, _ = peer.train(cls.dump, steps=1)
+
+    @classmethod
+    def tearDownClass(cls):
+        shutil.rmtree(cls.tmp)
+
+    def test_first_step(self):
+        r, v = self.recs[0], self.log[1]
+        self.assertLess(peer.rel(r["loss"], v["loss"]), 1e-5)
+        for k in TERMS:
+            self.assertLess(peer.rel(r[k], v[k]), 1e-5, k)
+        g = r["gradient_vs_vkdba"]
+        self.assertLess(g["rel_diff"], 5e-3, g["worst_tensor"])
+
+    def test_masking_is_told_apart(self):
+        recs, _ = peer.train(self.dump, steps=1, overrides={"automask": True})
         self.assertGreater(peer.rel(recs[0]["loss"], self.log[1]["loss"]), 1e-4)
 
 

@@ -28,9 +28,10 @@ What it mirrors, each from its vkdba source:
 - the photometric term (kernels/warp_ref.cpp, photometric_ref.cpp, shaders/photometric_combine.comp):
   inverse warping with border clamping (no gradient where clamped), zero where Z <= 1e-3, the
   validity mask (a source whose warp leaves the image does not compete for that pixel), L1 +
-  SSIM at alpha 0.85 with 3x3 reflection-padded windows, the identity maps of the unwarped
-  sources plus vkdba's hashed noise of 1e-5 (the same numbers), the per-pixel minimum, the mean
-  over pixels, weight 1/scales;
+  SSIM at alpha 0.85 with 3x3 reflection-padded windows, with auto-masking the identity maps of
+  the unwarped sources plus vkdba's hashed noise of 1e-5 (the same numbers), the per-pixel
+  minimum, the mean over the pixels with a candidate (all of them with auto-masking), weight
+  1/scales;
 - the smoothness term (smoothness_ref.cpp): on the disparity divided by its mean + 1e-7 (the
   graph's mean_norm node), which the op divides by its mean + 1e-7 again, edge-aware first
   differences against the target area-downsampled to the scale, weight w / 2^s / scales;
@@ -78,15 +79,15 @@ def config_of(meta, source, pose_lr_scale=1.0):
         raise vw.WeightError("%s: model.scales = %s; the peer computes the loss at the input size only"
                              % (source, get("model.scales")))
     phot = get("model.photometric").split(";")
-    if phot[0] != "min" or "automask" not in phot:
-        raise vw.WeightError("%s: model.photometric = %s; the peer mirrors the per-pixel minimum with auto-masking"
+    if phot[0] != "min":
+        raise vw.WeightError("%s: model.photometric = %s; the peer mirrors the per-pixel minimum"
                              % (source, get("model.photometric")))
     if get("model.smoothness_order") != "1":
         raise vw.WeightError("%s: model.smoothness_order = %s; the peer mirrors first differences"
                              % (source, get("model.smoothness_order")))
     cfg.update({
         "batch": int(get("model.batch")), "sources": int(get("model.sources")), "scales": int(scales[0]),
-        "alpha": float(phot[-1].split("=")[1]), "smoothness_weight": float(get("model.smoothness_weight")),
+        "alpha": float(phot[-1].split("=")[1]), "automask": "automask" in phot, "smoothness_weight": float(get("model.smoothness_weight")),
         "translation_scale": float(get("model.translation_scale")), "depth_norm": get("model.depth_norm"),
         "pose_lr_scale": pose_lr_scale,
     })
@@ -253,7 +254,8 @@ def loss_terms(model, inp, cfg, noise, winners=None, candidates=None):
     e = inp["earlier"]
     if e > 0:  # pairs in time order: the poses of earlier sources map them to the target
         T = torch.cat([se3_inverse(T[:, :e]), T[:, e:]], 1)
-    identity = torch.stack([photometric_map(s, tgt, cfg["alpha"]) for s in srcs]) + noise.to(tgt.dtype)
+    if cfg["automask"]:
+        identity = torch.stack([photometric_map(s, tgt, cfg["alpha"]) for s in srcs]) + noise.to(tgt.dtype)
     terms = {}
     n = cfg["scales"]
     for s in range(n):
@@ -269,7 +271,7 @@ def loss_terms(model, inp, cfg, noise, winners=None, candidates=None):
             w, valid = warp(src, depth, T[:, j], K)
             m = photometric_map(w, tgt, cfg["alpha"])
             reproj.append(torch.where(valid, m, torch.full_like(m, math.inf)))
-        cand = torch.cat([identity, torch.stack(reproj)], 0)
+        cand = torch.cat([identity, torch.stack(reproj)], 0) if cfg["automask"] else torch.stack(reproj)
         if candidates is not None:
             candidates.append(cand)
         if winners is not None and len(winners) > s:
@@ -278,7 +280,11 @@ def loss_terms(model, inp, cfg, noise, winners=None, candidates=None):
             best, choice = cand.min(0)
             if winners is not None:
                 winners.append(choice)
-        terms["photometric_%d" % s] = best.mean() / n
+        if cfg["automask"]:
+            terms["photometric_%d" % s] = best.mean() / n
+        else:  # a pixel that no source's warp reaches drops out of the mean
+            seen = torch.isfinite(best)
+            terms["photometric_%d" % s] = torch.where(seen, best, 0).sum() / seen.sum().clamp(min=1) / n
         img = tgt if s == 0 else F.interpolate(tgt, disps[s].shape[2:], mode="area")
         dn = disps[s] / (disps[s].mean((1, 2, 3), True) + 1e-7)  # the graph's mean_norm node
         terms["smoothness_%d" % s] = cfg["smoothness_weight"] / 2 ** s / n * smoothness(dn, img)
