@@ -184,6 +184,9 @@ add_test(NAME pretrained_tools
 # vkdba's training with BA off against its PyTorch peer on the same weights and batches.
 add_test(NAME peer_train
          COMMAND ${VKDBA_DEBIAN_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/test_peer_train.py $<TARGET_FILE:vkdba>)
+# The share of a generated dataset that auto-masking drops at the exact geometry.
+add_test(NAME automask_share
+         COMMAND ${VKDBA_DEBIAN_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/test_automask_share.py $<TARGET_FILE:vkdba_generate>)
 # The depth network trained on the generated exact depth (the supervised ceiling), as a vkdba run.
 add_test(NAME supervised_depth
          COMMAND ${VKDBA_DEBIAN_PYTHON3} ${CMAKE_SOURCE_DIR}/tests/test_supervised_depth.py $<TARGET_FILE:vkdba>)
