@@ -97,7 +97,7 @@ TEST(CliOptions, MetadataKeysAreTheOnesTheValuesChange) {
   const std::map<std::string, std::string> other = {
       {"--preset", "tiny"}, {"--ba", "on"}, {"--prior-weight", "3"}, {"--ba-depth-gradient", "off"},
       {"--ba-iterations", "5"}, {"--batch", "2"}, {"--max-depth", "80"}, {"--synthesis-depth", "both"},
-      {"--smoothness-order", "2"}, {"--smoothness-weight", "0.01"}, {"--automask", "off"}, {"--loss-resolution", "scale"},
+      {"--smoothness-order", "2"}, {"--smoothness-weight", "0.01"}, {"--automask", "on"}, {"--loss-resolution", "scale"},
       {"--init-depth", "10"}, {"--depth-norm", "none"}, {"--translation-scale", "0.02"}, {"--seed", "3"},
       {"--disp-heads", "residual"}, {"--decoder-channels", "4,4,8,8,16"}, {"--decoder-bn", "on"}, {"--ema", "0.9"}, {"--input-norm", "imagenet"}};
   auto metadata = [](const Settings& s) {

@@ -55,6 +55,10 @@ ModelConfig preset_config(const std::string& name) {
   if (name == "cpu") {
     c.ba_options.levels = 3;
     c.ba_options.iterations = 2;
+    // Auto-masking drops a quarter of the pixels even at the exact geometry of the generated
+    // drives; without it the default run's rmse, a1 and pose are better on every seed, and BA
+    // off learns at all (docs/results.md, "Auto-masking").
+    c.photometric.automask = false;
   } else if (name == "paper") {
     c.height = 192;
     c.width = 640;
