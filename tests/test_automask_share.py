@@ -2,9 +2,9 @@
 """tools/automask_share.py (ctest entry automask_share): on a small generated dataset
 
 - the exact depth and poses warp the neighbours onto the middle frame: the warp's photometric
-  error is under 0.6 of the unwarped frames' (0.46 measured);
+  error is under 0.6 of the unwarped frames' (0.51 measured);
 - poses of the wrong frames (two apart instead of one) raise the warp's error by more than a
-  tenth (1.25x measured here, 1.6x on the default dataset), so the check tells a wrong geometry;
+  tenth (1.31x measured here), so the check tells a wrong geometry;
 - the pixels counted are the crop's rows with exact depth (the sky has none), and some but not
   all of them are masked;
 - a drive without exact depth is refused naming the file.

@@ -1,14 +1,14 @@
 #!/usr/bin/env python3
 """How much of a generated dataset Monodepth2's auto-masking drops at the exact geometry.
 
-Warps each training snippet's two neighbours into its middle frame with the generator's exact
-depth (exact/depth_02) and poses (exact/poses_cam0.txt), and counts the pixels where an unwarped
-neighbour matches the middle frame better than both warped ones (the auto-mask's test, with the
-loss's SSIM + L1 at alpha 0.85): pixels that auto-masking drops even when depth and pose are
-right. Prints the share by band of exact depth over the Garg crop's rows (the sky, which has no
-exact depth, is not counted; the frames are sampled with border clamping), and the mean
-photometric error of the exact warp against that of the unwarped frames (a check that the
-geometry is read right: the warp's must be far lower).
+Warps each snippet's two neighbours into its middle frame with the generator's exact depth
+(exact/depth_02) and poses (exact/poses_cam0.txt), through the loss's own warp and SSIM + L1 at
+alpha 0.85 (the PyTorch peer's mirror of vkdba's), and counts the pixels where an unwarped
+neighbour matches the middle frame better than every warped one that reaches it (the auto-mask's
+test): pixels that auto-masking drops even when depth and pose are right. Prints the share by
+band of exact depth over the Garg crop's rows (the sky, which has no exact depth, is not
+counted), and the mean photometric error of the exact warp against that of the unwarped frames
+(a check that the geometry is read right: the warp's must be far lower).
 
     /usr/bin/python3 tools/automask_share.py runs/data [--drives 16]
 """
@@ -19,10 +19,11 @@ import sys
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from PIL import Image
 
-GARG_TOP = 0.40810811  # the Garg crop's first row, as a fraction of the height
+import peer_train_torch as peer  # the loss's warp and photometric error, as vkdba computes them
+from depth_error_by_row import GARG_TOP
+
 BANDS = [0, 5, 10, 15, 20, 30, 40, 60, 80, np.inf]
 
 
@@ -40,31 +41,6 @@ def image(path):
     return torch.tensor(np.asarray(Image.open(path).convert("RGB"), np.float32) / 255).permute(2, 0, 1)[None]
 
 
-def photometric(a, b, alpha=0.85):
-    """The loss's per-pixel error: alpha * SSIM (3x3, reflection-padded) + (1 - alpha) * L1."""
-    a, b = F.pad(a, (1, 1, 1, 1), mode="reflect"), F.pad(b, (1, 1, 1, 1), mode="reflect")
-    mu_a, mu_b = F.avg_pool2d(a, 3, 1), F.avg_pool2d(b, 3, 1)
-    s_a = F.avg_pool2d(a * a, 3, 1) - mu_a ** 2
-    s_b = F.avg_pool2d(b * b, 3, 1) - mu_b ** 2
-    s_ab = F.avg_pool2d(a * b, 3, 1) - mu_a * mu_b
-    c1, c2 = 0.01 ** 2, 0.03 ** 2
-    ssim = (2 * mu_a * mu_b + c1) * (2 * s_ab + c2) / ((mu_a ** 2 + mu_b ** 2 + c1) * (s_a + s_b + c2))
-    l1 = (a - b).abs()[..., 1:-1, 1:-1]
-    return (alpha * torch.clamp((1 - ssim) / 2, 0, 1) + (1 - alpha) * l1).mean(1)[0]
-
-
-def warp(src, depth, T, K):
-    """src seen from the target camera: target pixel centres back-projected at depth, moved by T
-    (target camera to source camera), projected with K, sampled bilinearly."""
-    H, W = depth.shape
-    ys, xs = np.mgrid[0:H, 0:W]
-    pix = np.stack([xs + 0.5, ys + 0.5, np.ones_like(xs, dtype=np.float64)], 0).reshape(3, -1)
-    cam = np.linalg.inv(K) @ pix * np.where(depth > 0, depth, 1e4).reshape(1, -1)  # the sky: far away
-    q = K @ (T[:3, :3] @ cam + T[:3, 3:])
-    grid = np.stack([q[0] / q[2] / W * 2 - 1, q[1] / q[2] / H * 2 - 1], -1).reshape(1, H, W, 2)
-    return F.grid_sample(src, torch.tensor(grid, dtype=torch.float32), padding_mode="border", align_corners=False)
-
-
 def read_poses(path):
     if not os.path.exists(path):
         sys.exit("automask_share: %s is missing (not a generated drive?)" % path)
@@ -76,6 +52,7 @@ def share(root, drives, pose_offset=0):
     snippets of the first `drives` drives. pose_offset shifts the source frames' poses by that many
     frames (a wrong geometry, for the check)."""
     K = calib_k(os.path.join(root, "2011_09_26"))
+    Kt = torch.tensor(K, dtype=torch.float32)[None]
     folders = sorted(glob.glob(os.path.join(root, "2011_09_26", "*_sync")))[:drives]
     if not folders:
         sys.exit("automask_share: %s holds no 2011_09_26/*_sync drive" % root)
@@ -89,14 +66,19 @@ def share(root, drives, pose_offset=0):
             if not os.path.exists(exact):
                 sys.exit("automask_share: %s is missing" % exact)
             depth = np.asarray(Image.open(exact), np.float64) / 256
+            z = torch.tensor(np.where(depth > 0, depth, 1e4), dtype=torch.float32)[None, None]  # the sky: far
             warped, unwarped = [], []
             for s in (t - 1, t + 1):
                 src = image(frames[s])
                 ps = poses[min(max(s + pose_offset * (s - t), 0), len(poses) - 1)]
-                warped.append(photometric(warp(src, depth, np.linalg.inv(ps) @ poses[t], K), target))
-                unwarped.append(photometric(src, target))
+                T = torch.tensor(np.linalg.inv(ps) @ poses[t], dtype=torch.float32)[None]
+                w, valid = peer.warp(src, z, T, Kt)
+                # a source whose warp leaves the image does not compete for the pixel
+                warped.append(torch.where(valid, peer.photometric_map(w, target, 0.85), torch.inf)[0])
+                unwarped.append(peer.photometric_map(src, target, 0.85)[0])
             rep, ident = torch.minimum(*warped).numpy(), torch.minimum(*unwarped).numpy()
-            errors.append((rep.mean(), ident.mean()))
+            seen = np.isfinite(rep)
+            errors.append((rep[seen].mean(), ident[seen].mean()))
             far = np.where(depth > 0, depth, np.inf)
             rows = np.arange(depth.shape[0])[:, None] >= int(GARG_TOP * depth.shape[0])
             for i in range(len(BANDS) - 1):
